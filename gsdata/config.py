@@ -245,7 +245,12 @@ def to_mapping(config: Any, cached_only: bool = False) -> dict[str, Any]:
 
 def params_hash(config: Any) -> str:
     """Hash of the fields that change what a step writes (the params part of a cache key)."""
-    text = json.dumps(to_mapping(config, cached_only=True), sort_keys=True, default=str)
+    return mapping_hash(to_mapping(config, cached_only=True))
+
+
+def mapping_hash(mapping: dict[str, Any]) -> str:
+    """SHA-256 of a config table (key order ignored)."""
+    text = json.dumps(mapping, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

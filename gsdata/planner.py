@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from gsdata.config import params_hash, to_mapping
+from gsdata.config import mapping_hash, to_mapping
 from gsdata.fingerprint import Fingerprinter, stat_text
 from gsdata.layout import Layout
 from gsdata.state import ItemRecord, State
@@ -128,8 +128,8 @@ class Planner:
         return self.layout.relative(path)
 
     def plan(self, step: Step, params: Any, flt: ItemFilter) -> StepPlan:
-        phash = params_hash(params)
-        cached_params = to_mapping(params, cached_only=True)
+        cached_params = step.key_params(to_mapping(params, cached_only=True))
+        phash = mapping_hash(cached_params)
         records = self.state.records(step.name)
         planned = []
         for item in step.items(self.layout, params):

@@ -106,6 +106,11 @@ class Step:
         """Files or directories the item writes (the report is added by the scheduler)."""
         raise NotImplementedError(f"step {self.name} declares no outputs")
 
+    def key_params(self, params: dict[str, Any]) -> dict[str, Any]:
+        """The part of the config table that changes what this step writes (its cache key's params).
+        Steps sharing a stage config narrow it so a setting of one step does not rerun the others."""
+        return params
+
     def run(self, ctx: RunContext) -> None:
         raise NotImplementedError(f"step {self.name} has no run()")
 

@@ -61,6 +61,17 @@ def test_changed_param_reruns_that_step_and_says_which(toy_root, capsys):
     assert dry(toy_root, capsys, "--set", "toy-frames.sleep_s=0.001") == {"toy-frames": [], "toy-sum": []}
 
 
+def test_a_step_narrowing_its_key_params_ignores_the_other_fields(toy_root, capsys, monkeypatch):
+    import toy_steps
+
+    monkeypatch.setattr(toy_steps.ToySum, "key_params",
+                        lambda self, params: {k: v for k, v in params.items() if k != "offset"}, raising=False)
+    assert run(toy_root) == 0
+    assert dry(toy_root, capsys, "--set", "toy-sum.offset=5")["toy-sum"] == []
+    monkeypatch.setattr(toy_steps.ToySum, "key_params", lambda self, params: params)
+    assert len(dry(toy_root, capsys, "--set", "toy-sum.offset=5")["toy-sum"]) == 2
+
+
 def test_params_from_the_root_config_file_are_used_and_saved(toy_root, capsys):
     (toy_root.root / "gsdata.toml").write_text("[toy-sum]\noffset = 100\n")
     assert run(toy_root) == 0
