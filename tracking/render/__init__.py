@@ -4,6 +4,13 @@ from __future__ import annotations
 
 from tracking.render.antialias import RenderOutput, downsample_box, render_rgba, supersample_intrinsics
 from tracking.render.checks import RenderInputError
+from tracking.render.differentiable import (
+    BackendUnavailableError,
+    DiffRender,
+    clip_from_camera,
+    nvdiffrast_missing,
+    render,
+)
 from tracking.render.rasterize import (
     Coverage,
     Fragments,
@@ -26,7 +33,9 @@ from tracking.render.shade import (
 )
 
 __all__ = [
+    "BackendUnavailableError",
     "Coverage",
+    "DiffRender",
     "Fragments",
     "Lambert",
     "Material",
@@ -35,12 +44,15 @@ __all__ = [
     "Texture",
     "VertexColors",
     "barycentrics",
+    "clip_from_camera",
     "covered_pixels",
     "downsample_box",
     "interpolate",
     "interpolate_at",
     "interpolate_pixels",
+    "nvdiffrast_missing",
     "rasterize",
+    "render",
     "render_rgba",
     "sample_texture",
     "shade_lambert",
