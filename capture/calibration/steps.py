@@ -5,7 +5,7 @@ pose) for every camera of the subject's rig.json and writes
 - calibration/cameras.json (schemas/cameras.v1.json);
 - export/colmap/sparse/0/{cameras,images,points3D}.bin and export/colmap/text/*.txt (one image per camera);
 - export/nersemble/camera_params.json;
-- export/gaussianavatars/transforms_train.json (every camera, timestep 0: the intrinsics and OpenGL
+- export/transforms/transforms_train.json (every camera, timestep 0: the intrinsics and OpenGL
   camera_to_world that per-sequence exports repeat for each frame);
 - reports/calibrate/<subject>.calibration.json (the CalibrationReport), .corners.npz (the corners the
   fit kept, with their residuals) and two pictures, .residual_histograms.png and .camera_frustums.png.
@@ -29,7 +29,7 @@ from gsdata.step import Item, RunContext, Step
 if TYPE_CHECKING:
     from capture.calibration.calibrate import UsedCorners
 
-CODE_VERSION = "1"
+CODE_VERSION = "2"
 PICTURES = ("residual_histograms", "camera_frustums")
 
 
@@ -124,7 +124,7 @@ class Calibrate(Step):
     def outputs(self, layout: Layout, item: Item, params: CalibrationConfig) -> list[Path]:
         s = item.subject
         return [layout.cameras_file(s), layout.export_dir(s, "colmap"), layout.export_dir(s, "nersemble"),
-                layout.export_dir(s, "gaussianavatars"), report_file(layout, s), corners_file(layout, s),
+                layout.export_dir(s, "transforms"), report_file(layout, s), corners_file(layout, s),
                 *(picture_file(layout, s, name) for name in PICTURES)]
 
     def run(self, ctx: RunContext) -> None:
@@ -139,7 +139,7 @@ class Calibrate(Step):
         calibration.write_colmap(ctx.out(binary), binary=True)
         calibration.write_colmap(ctx.out(text), binary=False)
         calibration.write_nersemble(ctx.out(nersemble_file(layout, subject)))
-        calibration.write_transforms(ctx.out(layout.export_dir(subject, "gaussianavatars")))
+        calibration.write_transforms(ctx.out(layout.export_dir(subject, "transforms")))
         calibration.report.write(ctx.out(report_file(layout, subject)))
         _write_corners(ctx.out(corners_file(layout, subject)), calibration.corners)
         pictures = {"residual_histograms": residual_histograms(calibration),

@@ -120,7 +120,7 @@ def test_exports_read_back(root):
     assert set(poses) == set(cameras)
     for serial, camera in cameras.items():
         assert poses[serial].allclose(camera.world_2_cam, atol=1e-12) and np.allclose(Ks[serial], camera.K)
-    transforms = read_transforms_world_2_cam(layout.export_dir("S1", "gaussianavatars") / "transforms_train.json")
+    transforms = read_transforms_world_2_cam(layout.export_dir("S1", "transforms") / "transforms_train.json")
     assert set(transforms) == set(cameras)
     for serial, camera in cameras.items():
         assert transforms[serial].allclose(camera.world_2_cam, atol=1e-9)
