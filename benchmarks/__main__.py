@@ -11,6 +11,7 @@ BENCHMARKS = {
     "render": "benchmarks.bench_render",
     "ingest": "benchmarks.bench_ingest",
     "align": "benchmarks.bench_align",
+    "track": "benchmarks.bench_track",
 }
 
 

@@ -123,6 +123,10 @@ class Layout:
         """Avatar / train / val / test sequence lists."""
         return self.subject_dir(subject) / "splits.json"
 
+    def subject_fit(self, subject: str) -> Path:
+        """The subject's tracked shape, albedo and lighting, shared by all its sequences."""
+        return self.subject_dir(subject) / "tracking" / "subject.npz"
+
     def export_dir(self, subject: str, fmt: str, sequence: str | None = None) -> Path:
         """Exports for other tools, e.g. fmt='gaussianavatars', 'colmap', 'nersemble'."""
         base = self.subject_dir(subject) / "export" / fmt
@@ -203,6 +207,9 @@ class Layout:
     def tracking_manifest(self, subject: str, sequence: str) -> Path:
         return self.tracking_dir(subject, sequence) / "manifest.json"
 
+    def flame_param_dir(self, subject: str, sequence: str) -> Path:
+        return self.tracking_dir(subject, sequence) / "flame_param"
+
     def flame_param(self, subject: str, sequence: str, frame: int) -> Path:
         """GaussianAvatars per-frame FLAME parameters."""
         return self.tracking_dir(subject, sequence) / "flame_param" / f"{frame:05d}.npz"
@@ -228,6 +235,11 @@ class Layout:
         parts = [p for p in (subject, sequence, camera) if p is not None]
         stem = "__".join(parts) if parts else "all"
         return self._path("reports", check_id("step", step), f"{stem}{suffix}")
+
+    @property
+    def flame_model_dir(self) -> Path:
+        """The head model tracking fits (FLAME files + model.json), copied in by the flame-model step."""
+        return self.root / "models" / "flame"
 
     def training_dir(self, subject: str, model: str) -> Path:
         return self.root / "training" / check_id("subject", subject) / check_id("model", model)

@@ -219,3 +219,12 @@ class Pose:
 
     def __repr__(self) -> str:
         return f"Pose({self._kind()}, centre={np.round(self.centre, 6).tolist()})"
+
+
+def rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kabsch: R (3, 3), t (3,) minimising |R source + t - target| over (N, 3) point pairs."""
+    cs, ct = source.mean(0), target.mean(0)
+    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return R, ct - R @ cs

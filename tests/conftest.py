@@ -75,3 +75,21 @@ def ci_root(ci_rig: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     rc, out, err = run_cli("ingest", str(ci_rig / "recording"), "--root", str(root), "-j", "2")
     assert rc == 0, err
     return root
+
+
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`make demo`'s flow once per test run, small: 3 cameras (one fails), 1 sentence, every fault.
+    The demo's report and its dataset root (OUT/data) are shared by the end-to-end tests."""
+    import os
+
+    from gsdata.demo import main
+
+    saved = os.environ.pop("GSDATA_PLUGINS", None)
+    try:
+        out = tmp_path_factory.mktemp("demo") / "demo"
+        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all"])
+    finally:
+        if saved is not None:
+            os.environ["GSDATA_PLUGINS"] = saved
+    return out

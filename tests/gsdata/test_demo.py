@@ -4,17 +4,13 @@ from __future__ import annotations
 
 import json
 
-from gsdata.demo import main
 from gsdata.registry import STAGES, load_stage
 
 
-def test_demo_runs_the_whole_chain_and_reports(tmp_path, monkeypatch):
-    monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
-    out = tmp_path / "demo"
-    rc = main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all"])
+def test_demo_runs_the_whole_chain_and_reports(demo_run):
+    out = demo_run
     report = json.loads((out / "report.json").read_text())
     status = {c["name"]: c["status"] for c in report["commands"]}
-    assert rc == 0, report
     assert status == {"synth-rig": "ok", "ingest": "ok", "run": "ok", "eval": "ok"}
     built_evals = {e.eval_name for e in STAGES if e.module is not None and e.eval_name
                    and load_stage(e.name).evaluate is not None}
@@ -23,5 +19,8 @@ def test_demo_runs_the_whole_chain_and_reports(tmp_path, monkeypatch):
     assert ingest["drops_found"] == ingest["drops_injected"]
     markdown = (out / "report.md").read_text()
     assert markdown.startswith("# gsdata demo report")
+    track = report["eval"]["track"]["metrics"]
+    assert track["synthetic_model"] is True and track["vertex_err_mm_mean"] < 10.0, track
+    assert "reports/track/" in markdown
     assert "preview/cameras.png" in markdown and any(p.startswith("preview/mouth_") for p in report["pictures"])
     assert (out / "preview" / "cameras.png").exists()

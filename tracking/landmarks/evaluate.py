@@ -20,6 +20,7 @@ from capture.calibration.exports import read_cameras_json
 from capture.ingest.steps import source_of
 from capture.sim.truth import TruthLayout
 from gsdata.layout import Layout
+from gsdata.pose import rigid_fit
 from gsdata.step import ItemFilter
 from tracking.landmarks.records import DETECTED, TRACKED, CameraLandmarks, SequenceLandmarks
 from tracking.landmarks.smooth import LIPS
@@ -31,15 +32,6 @@ def _anchors(camera: CalibratedCamera) -> np.ndarray:
     """(2, 3): the camera centre and a point AXIS_M along its optical axis, in its world."""
     axis = camera.world_2_cam.matrix[2, :3]
     return np.stack([camera.centre, camera.centre + AXIS_M * axis])
-
-
-def rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Kabsch: R (3, 3), t (3,) minimising |R source + t - target| over (N, 3) point pairs."""
-    cs, ct = source.mean(0), target.mean(0)
-    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return R, ct - R @ cs
 
 
 def world_alignment(calibrated: dict[str, CalibratedCamera], truth: dict[str, CalibratedCamera]

@@ -1,0 +1,112 @@
+"""The tracking stage's config (`gsdata track` flags and the [track] config section).
+
+Defaults follow VHAP's staging (landmark rigid -> landmark all -> colour and silhouette -> sequential
+per-frame -> global temporal), scaled to run on a CPU: fewer steps, half-resolution images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from gsdata.config import runtime_field
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """How FLAME is fitted to a subject's sequences."""
+
+    flame_dir: Path | None = None
+    """FLAME folder (generic_model.pkl or flame2023.pkl, FLAME_masks.pkl, landmark_embedding.npy); also
+    $GSDATA_FLAME_DIR. Unset: the synthetic FLAME-format head model (CI and the demo), and every output says so."""
+    teeth: bool = True
+    """Add GaussianAvatars' teeth (and subdivide them) to a FLAME model that has none."""
+    n_shape: int | None = None
+    """Shape components fitted (default: all the model has; 300 for FLAME)."""
+    n_expr: int | None = None
+    """Expression components fitted (default: all the model has; 100 for FLAME)."""
+    downscale: int = 2
+    """Image pyramid level (1, 2 or 4) the silhouette and colour terms compare against."""
+    val_camera: str | None = None
+    """Camera of the GaussianAvatars val split, held out of its train split (default: the most frontal one)."""
+    shape_frames: int = 4
+    """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed)."""
+    rigid_steps: int = 100
+    """Steps of the rigid stage (rotation + translation from the 3D landmarks)."""
+    landmark_steps: int = 200
+    """Steps of the landmark stage on the shape frames (shape, joints, expression)."""
+    silhouette_steps: int = 40
+    """Steps of each silhouette-only round on the shape frames (before colour: the mattes are unbiased where
+    the detector's landmarks are not)."""
+    silhouette_sigmas_px: tuple[float, ...] = (3.0, 1.5)
+    """Soft-silhouette widths of the silhouette rounds, coarse to fine (pyramid-image pixels)."""
+    sigma_px: float = 0.7
+    """Soft-silhouette width of the colour and tracking stages (pyramid-image pixels)."""
+    texture_steps: int = 20
+    """Steps fitting only the per-vertex albedo and SH lighting, the geometry held (VHAP's "rgb texture")."""
+    photo_steps: int = 80
+    """Steps of the colour + silhouette stage on the shape frames (shape, texture, lighting, all per-frame)."""
+    photo_rounds: int = 3
+    """Rounds of (albedo re-sampled at the current geometry, texture steps, colour steps): each round's albedo
+    is registered to a better geometry than the last."""
+    frame_steps: int = 20
+    """Steps per frame of sequential tracking, started from the previous frame."""
+    global_epochs: int = 1
+    """Epochs of the global temporal refinement over all frames of a sequence (0 turns it off)."""
+    global_batch: int = 8
+    """Frames per window of the global refinement (windows overlap by half)."""
+    global_steps: int = 2
+    """Steps per window and epoch of the global refinement."""
+    photo_lr_scale: float = 1.0
+    """Learning rates of the subject's colour stage as a fraction of the rates below (it starts from the
+    landmark and silhouette fit; larger steps let the albedo and the geometry trade misalignment)."""
+    frame_lr_scale: float = 2.0
+    """Learning rates of sequential tracking as a multiple of the rates below (a frame has few steps to follow
+    the motion since the previous one; the rates decay to lr_final_scale within them)."""
+    global_lr_scale: float = 0.05
+    """Learning rates of the global refinement as a fraction of the rates below (it polishes, it does not move)."""
+    lr_pose: float = 5e-3
+    """Adam learning rate of rotation and joint rotations (radians)."""
+    lr_translation: float = 1e-3
+    """Adam learning rate of translation (metres)."""
+    lr_expr: float = 2e-2
+    """Adam learning rate of expression coefficients."""
+    lr_shape: float = 1e-2
+    """Adam learning rate of shape coefficients."""
+    lr_texture: float = 2e-2
+    """Adam learning rate of the per-vertex albedo and the SH lighting."""
+    optimiser: Literal["adam", "lbfgs"] = "adam"
+    """'lbfgs' (L-BFGS with line search; steps count loss evaluations) or 'adam' (with the learning rates below)."""
+    lr_final_scale: float = 0.05
+    """Each stage's learning rates decay exponentially to this fraction of their start."""
+    w_landmark: float = 1.0
+    """Weight of the 2D landmark reprojection term (per view, confidence weighted, in pixels^2 / 100)."""
+    w_landmark_photo: float = 0.1
+    """Weight of the 2D landmark term once colour and silhouette take over: the detector's points are biased
+    by a few pixels, the images are not."""
+    w_landmark_3d: float = 1.0
+    """Weight of the 3D landmark term (triangulated points, in mm^2 / 10)."""
+    w_silhouette: float = 3.0
+    """Weight of the silhouette term (mean squared alpha difference in the head's box)."""
+    w_photo: float = 30.0
+    """Weight of the photometric term (mean absolute colour difference over covered pixels), VHAP's 30."""
+    w_shape_reg: float = 1e-3
+    """Weight of the L2 prior on shape coefficients (unit-variance components)."""
+    w_expr_reg: float = 1e-2
+    """Weight of the L2 prior on expression coefficients (VHAP's 1e-2)."""
+    w_joint_reg: float = 1e-1
+    """Weight of the L2 prior on neck, jaw and eye rotations (radians^2)."""
+    w_smooth: float = 1.0
+    """Weight of the temporal term: squared frame-to-frame change (sequential) or acceleration (global) of
+    pose, joints and expression."""
+    qa_lmk_px: float = 6.0
+    """Frames whose mean landmark reprojection error (full-resolution pixels) exceeds this are flagged."""
+    qa_silhouette_iou: float = 0.9
+    """Frames whose silhouette IoU with the mattes falls below this are flagged."""
+    qa_photo: float = 0.08
+    """Frames whose mean absolute colour error exceeds this are flagged."""
+    sheet_frame: int | None = None
+    """Frame drawn on the overlay contact sheet (default: the middle frame)."""
+    threads: int = runtime_field(1)
+    """torch threads per item (items of a step run in parallel over --jobs processes)."""

@@ -1,0 +1,217 @@
+"""What the track steps do with the dataset: gather observations, fit, write the files and reports."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from gsdata import atomic, schema
+from gsdata.layout import Layout
+from gsdata.step import RunContext
+from tracking.fitting.config import TrackConfig
+from tracking.fitting.fit import Fitter, SubjectFit
+from tracking.fitting.model import SYNTHETIC_NOTE, read_model
+from tracking.fitting.objective import FrameRef
+from tracking.fitting.observations import SequenceObservations, load_observations
+from tracking.fitting.views import make_views
+
+Progress = Callable[[str, int, int], None]
+MIN_VIEWS = 2
+"""Views with a valid frame a frame needs to be a shape frame."""
+
+
+def sequence_observations(layout: Layout, s: str, q: str, config: TrackConfig) -> SequenceObservations:
+    from capture.calibration.exports import read_cameras_json
+    from tracking.landmarks.stage import sequence_cameras
+    from tracking.landmarks.triangulate import cameras_in_order
+
+    meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
+    serials = sequence_cameras(layout, s, q)
+    cameras = cameras_in_order(read_cameras_json(layout.cameras_file(s)), serials, str(layout.cameras_file(s)))
+    views = make_views(list(zip(serials, cameras, strict=True)), config.downscale)
+    valid = {c: meta["frames"][c]["valid"] for c in serials if c in meta["frames"]}
+    return load_observations(layout, s, q, views, valid, int(meta["n_frames"]))
+
+
+def shape_frames(sequences: list[SequenceObservations], count: int) -> list[FrameRef]:
+    """``count`` frames spread evenly over the sequences' usable frames (enough valid views and inner
+    3D landmarks), alternating between sequences."""
+    pools = []
+    for obs in sequences:
+        inner = np.isfinite(obs.lmk3d[:, 17:]).all(-1).sum(1)
+        usable = np.flatnonzero((obs.valid.sum(0) >= MIN_VIEWS) & (inner >= 40))
+        pools.append((obs, usable))
+    pools = [(o, u) for o, u in pools if len(u)]
+    if not pools:
+        raise ValueError("no frame of any sequence has two valid views and triangulated landmarks")
+    refs = []
+    per = [count // len(pools) + (1 if i < count % len(pools) else 0) for i in range(len(pools))]
+    for (obs, usable), n in zip(pools, per, strict=True):
+        if n:
+            picks = usable[np.linspace(0, len(usable) - 1, n + 2)[1:-1].round().astype(int)]
+            refs += [FrameRef(obs, int(t)) for t in np.unique(picks)]
+    return refs
+
+
+def _threads(config: TrackConfig) -> None:
+    import torch
+
+    torch.set_num_threads(max(1, config.threads))
+
+
+def fit_subject(layout: Layout, s: str, config: TrackConfig, progress: Progress
+                ) -> tuple[SubjectFit, dict, list[str]]:
+    _threads(config)
+    model = read_model(layout.flame_model_dir)
+    sequences = [sequence_observations(layout, s, q, config) for q in layout.sequences(s)]
+    refs = shape_frames(sequences, config.shape_frames)
+    fitter = Fitter(model, config, progress)
+    start = time.perf_counter()
+    fit, _ = fitter.fit_subject(refs)
+    metrics = {"shape_frames": len(refs), "seconds": time.perf_counter() - start,
+               "shape_norm": float(np.linalg.norm(fit.shape))}
+    warnings = [SYNTHETIC_NOTE] if model.synthetic else []
+    return fit, metrics, warnings
+
+
+def track_sequence(ctx: RunContext, progress: Progress) -> None:
+    from tracking.fitting.formats import write_flame_param, write_tracking_npz
+    from tracking.fitting.qa import frame_qa
+
+    layout, config = ctx.layout, ctx.params
+    s, q = ctx.item.subject, ctx.item.sequence
+    _threads(config)
+    model = read_model(layout.flame_model_dir)
+    subject = SubjectFit.load(layout.subject_fit(s))
+    if subject.flame_version != model.version:
+        raise ValueError(f"{layout.subject_fit(s)}: fitted with FLAME {subject.flame_version}, the model in "
+                         f"{layout.flame_model_dir} is {model.version}; rerun track-subject")
+    obs = sequence_observations(layout, s, q, config)
+    refs = [FrameRef(obs, t) for t in range(obs.n_frames)]
+    fitter = Fitter(model, config, progress)
+    start = time.perf_counter()
+    seq = fitter.track_sequence(refs, subject)
+    seconds = time.perf_counter() - start
+    vertices = fitter.vertices(seq)
+    landmarks = _landmarks(fitter, seq)
+    qa = frame_qa(vertices, landmarks, fitter.faces, refs, subject.albedo, subject.sh)
+    flagged = qa.flagged(config)
+
+    write_tracking_npz(ctx.out(layout.tracking_npz(s, q)), seq)
+    pad = {} if model.synthetic else {"n_shape": 300, "n_expr": 100}
+    files = [layout.relative(layout.tracking_npz(s, q))]
+    for i, frame in enumerate(seq.frames):
+        path = layout.flame_param(s, q, int(frame))
+        write_flame_param(ctx.out(path), seq, i, n_vertices=model.assets.n_vertices, **pad)
+        files.append(layout.relative(path))
+    summary = qa.summary()
+    manifest = {"subject": s, "sequence": q, "flame_version": model.version, "n_frames": seq.n_frames,
+                "n_shape": int(seq.shape.shape[0]), "n_expr": seq.n_expr, "teeth": "teeth" in model.assets.masks,
+                "files": files,
+                "qa": {"flagged_frames": [int(seq.frames[i]) for i in flagged],
+                       **{k: v for k, v in summary.items() if v is not None}}}
+    schema.write(ctx.out(layout.tracking_manifest(s, q)), "tracking-manifest", manifest)
+    sheet = layout.report("track", s, q, suffix=".png")
+    _write_sheet(ctx.out(sheet), obs, vertices, fitter, config)
+    warnings = [SYNTHETIC_NOTE] if model.synthetic else []
+    if flagged:
+        warnings.append(f"{len(flagged)} of {seq.n_frames} frames fail a QA threshold: "
+                        f"{[int(seq.frames[i]) for i in flagged][:20]}")
+    ctx.report(metrics={"frames": seq.n_frames, "seconds": seconds, "seconds_per_frame": seconds / max(seq.n_frames, 1),
+                        "flagged_frames": len(flagged), **summary},
+               warnings=warnings, pictures=[sheet],
+               details={"per_frame": {"lmk_reproj_px": _listed(qa.lmk_reproj_px),
+                                      "silhouette_iou": _listed(qa.silhouette_iou),
+                                      "photometric": _listed(qa.photometric)}})
+
+
+def _listed(x: np.ndarray) -> list[float | None]:
+    return [float(v) if np.isfinite(v) else None for v in x]
+
+
+def _landmarks(fitter: Fitter, seq) -> np.ndarray:  # noqa: ANN001 - FlameSequence
+    import torch
+
+    from tracking.fitting.params import PER_FRAME
+
+    with torch.no_grad():
+        values = {k: torch.from_numpy(getattr(seq, k)) for k in PER_FRAME}
+        return fitter.flame(torch.from_numpy(seq.shape), values).landmarks.numpy()
+
+
+def _write_sheet(path: Path, obs: SequenceObservations, vertices: np.ndarray, fitter: Fitter,
+                 config: TrackConfig) -> None:
+    import cv2
+
+    from tracking.fitting.qa import overlay_tile
+    from tracking.landmarks.sheet import TILE_WIDTH, contact_sheet
+
+    frame = config.sheet_frame if config.sheet_frame is not None else obs.n_frames // 2
+    frame = min(max(frame, 0), obs.n_frames - 1)
+    tiles = []
+    for c, view in enumerate(obs.views):
+        image = obs.image(c, frame)
+        if image is None:
+            image = np.zeros((view.height, view.width, 3), np.float32)
+        tile = overlay_tile(image, obs.matte(c, frame), vertices[frame], fitter.faces, view,
+                            f"{view.serial} frame {frame}")
+        scale = TILE_WIDTH / tile.shape[1]
+        tiles.append(cv2.resize(tile, (TILE_WIDTH, int(round(tile.shape[0] * scale))), interpolation=cv2.INTER_AREA))
+    atomic_png(path, contact_sheet(tiles))
+
+
+def atomic_png(path: Path, rgb: np.ndarray) -> None:
+    import cv2
+
+    ok, data = cv2.imencode(".png", rgb[..., ::-1])
+    if not ok:
+        raise RuntimeError(f"OpenCV could not encode {path}")
+    atomic.write_bytes(path, data.tobytes())
+
+
+def export_subject(ctx: RunContext) -> None:
+    from capture.calibration.exports import read_cameras_json
+    from tracking.fitting.formats import read_tracking_npz
+    from tracking.fitting.gaussian_avatars import ExportSequence, export_gaussian_avatars
+    from tracking.landmarks.stage import sequence_cameras
+
+    layout, config = ctx.layout, ctx.params
+    s = ctx.item.subject
+    cameras = read_cameras_json(layout.cameras_file(s))
+    sequences = []
+    serials: list[str] = []
+    for q in layout.sequences(s):
+        if not layout.tracking_npz(s, q).is_file():
+            continue
+        for c in sequence_cameras(layout, s, q):
+            if c not in serials and c in cameras:
+                serials.append(c)
+        sequences.append(ExportSequence(
+            name=q, params=read_tracking_npz(layout.tracking_npz(s, q)),
+            image_path=lambda c, t, q=q: layout.image(s, q, c, t),
+            matte_path=lambda c, t, q=q: layout.matte(s, q, c, t)))
+    used = {c: cameras[c] for c in serials}
+    val = config.val_camera or frontal_camera(used)
+    splits = schema.read(layout.splits_file(s), "splits")
+    test = set(splits.get("test", []))
+    model = read_model(layout.flame_model_dir)
+    pad = {"n_shape": None, "n_expr": None} if model.synthetic else {}
+    summary = export_gaussian_avatars(ctx.out(layout.export_dir(s, "gaussianavatars")), used, sequences,
+                                      val_camera=val, test_sequences=test, n_vertices=model.assets.n_vertices,
+                                      **pad)
+    ctx.report(metrics={"timesteps": summary.n_timesteps, **{f"frames_{k}": v for k, v in summary.counts.items()},
+                        "skipped": len(summary.skipped)},
+               warnings=[f"{len(summary.skipped)} frame(s) skipped (see details)"] if summary.skipped else [],
+               details={"val_camera": val, "test_sequences": sorted(test),
+                        "skipped": [dataclasses.asdict(k) for k in summary.skipped[:200]]})
+
+
+def frontal_camera(cameras: dict) -> str:
+    """The camera looking most directly along the rig's mean viewing direction (the frontal one)."""
+    axes = {s: c.world_2_cam.matrix[2, :3] for s, c in cameras.items()}
+    mean = np.mean(list(axes.values()), axis=0)
+    return max(axes, key=lambda s: float(axes[s] @ mean))
