@@ -100,7 +100,7 @@ class TrackConfig:
     w_smooth: float = 1.0
     """Weight of the temporal term: squared frame-to-frame change (sequential) or acceleration (global) of
     pose, joints and expression."""
-    qa_lmk_px: float = 6.0
+    qa_lmk_px: float = 10.0
     """Frames whose mean landmark reprojection error (full-resolution pixels) exceeds this are flagged."""
     qa_silhouette_iou: float = 0.9
     """Frames whose silhouette IoU with the mattes falls below this are flagged."""

@@ -84,6 +84,8 @@ class Fitter:
         self.layer = FlameLayer(model.assets, n_shape=config.n_shape, n_expr=config.n_expr)
         self.faces = self.layer.faces
         self.progress = progress or (lambda stage, done, total: None)
+        self.skipped_steps = 0
+        """Optimiser steps skipped for a non-finite loss or gradient (reported by the steps)."""
         with torch.no_grad():
             neutral = self.flame(torch.zeros(self.layer.n_shape), FrameParams(1, self.layer.n_expr).values())
         self.neutral_landmarks = neutral.landmarks[0].numpy().astype(np.float64)
@@ -197,11 +199,24 @@ class Fitter:
             optimiser.zero_grad(set_to_none=True)
             loss = closure()
             loss.backward()
-            optimiser.step()
+            if self._finite(loss, optimiser):
+                optimiser.step()
             schedule.step()
             self.progress(stage, step + 1, steps)
         log.debug("%s: loss %.5f after %d steps", stage, float(loss.detach()), steps)
         return float(loss.detach())
+
+    def _finite(self, loss: torch.Tensor, optimiser: torch.optim.Optimizer) -> bool:
+        """False (and the step skipped, counted in skipped_steps) when the loss or a gradient is not finite:
+        a degenerate projected edge can give one NaN, and one NaN step would poison every later frame."""
+        ok = bool(torch.isfinite(loss))
+        for group in optimiser.param_groups:
+            for p in group["params"]:
+                if p.grad is not None and not bool(torch.isfinite(p.grad).all()):
+                    ok = False
+        if not ok:
+            self.skipped_steps += 1
+        return ok
 
     def _lbfgs(self, stage: str, groups: list, steps: int, closure: Callable[[], torch.Tensor]) -> float:
         """L-BFGS with a strong-Wolfe line search over all parameters (steps counts loss evaluations)."""
@@ -304,6 +319,8 @@ class Fitter:
                     accel = landmarks[2:] - 2 * landmarks[1:-1] + landmarks[:-2]
                     loss = loss + c.w_smooth * ((accel * 1000.0) ** 2).sum(-1).mean()
                     loss.backward()
+                    if not self._finite(loss, optimiser):
+                        continue
                     for group in optimiser.param_groups:  # only this window's rows move
                         for p in group["params"]:
                             if p.grad is not None:

@@ -73,7 +73,7 @@ def fit_subject(layout: Layout, s: str, config: TrackConfig, progress: Progress
     start = time.perf_counter()
     fit, _ = fitter.fit_subject(refs)
     metrics = {"shape_frames": len(refs), "seconds": time.perf_counter() - start,
-               "shape_norm": float(np.linalg.norm(fit.shape))}
+               "shape_norm": float(np.linalg.norm(fit.shape)), "skipped_steps": fitter.skipped_steps}
     warnings = [SYNTHETIC_NOTE] if model.synthetic else []
     return fit, metrics, warnings
 
@@ -122,7 +122,7 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
         warnings.append(f"{len(flagged)} of {seq.n_frames} frames fail a QA threshold: "
                         f"{[int(seq.frames[i]) for i in flagged][:20]}")
     ctx.report(metrics={"frames": seq.n_frames, "seconds": seconds, "seconds_per_frame": seconds / max(seq.n_frames, 1),
-                        "flagged_frames": len(flagged), **summary},
+                        "flagged_frames": len(flagged), "skipped_steps": fitter.skipped_steps, **summary},
                warnings=warnings, pictures=[sheet],
                details={"per_frame": {"lmk_reproj_px": _listed(qa.lmk_reproj_px),
                                       "silhouette_iou": _listed(qa.silhouette_iou),

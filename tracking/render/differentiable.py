@@ -59,7 +59,7 @@ import torch
 
 from tracking.render.checks import RenderInputError, require_positive_int, require_shape
 from tracking.render.gather import take
-from tracking.render.rasterize import GUARD_BAND_PX, Fragments, check_intrinsics, rasterize, to_raster
+from tracking.render.rasterize import GUARD_BAND_PX, Fragments, check_intrinsics, check_mesh, rasterize, to_raster
 from tracking.render.shade import interpolate
 
 PIXEL_CENTER = 0.0
@@ -150,17 +150,7 @@ def _check_inputs(
     backend: str,
 ) -> None:
     where = "render"
-    require_shape(where, "verts_cam", verts_cam, (None, 3))
-    require_shape(where, "faces", faces, (None, 3))
-    if not verts_cam.is_floating_point():
-        raise RenderInputError(f"{where}: verts_cam has dtype {verts_cam.dtype}, expected a float dtype")
-    if faces.dtype != torch.int64:
-        raise RenderInputError(f"{where}: faces has dtype {faces.dtype}, expected torch.int64")
-    if faces.numel() and (int(faces.min()) < 0 or int(faces.max()) >= verts_cam.shape[0]):
-        raise RenderInputError(
-            f"{where}: faces index range [{int(faces.min())}, {int(faces.max())}] is outside "
-            f"[0, {verts_cam.shape[0] - 1}] (the vertex count)"
-        )
+    check_mesh(where, verts_cam, faces)
     require_shape(where, "K", K, (3, 3))
     check_intrinsics(where, K.detach().cpu())
     require_positive_int(where, "height", height)

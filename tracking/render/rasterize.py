@@ -164,7 +164,7 @@ def check_intrinsics(where: str, K: torch.Tensor) -> None:
         raise RenderInputError(f"{where}: K last row is {last.tolist()}, expected [0, 0, 1]")
 
 
-def _check_mesh(where: str, verts_cam: torch.Tensor, faces: torch.Tensor) -> None:
+def check_mesh(where: str, verts_cam: torch.Tensor, faces: torch.Tensor) -> None:
     require_shape(where, "verts_cam", verts_cam, (None, 3))
     require_shape(where, "faces", faces, (None, 3))
     if not verts_cam.is_floating_point():
@@ -341,7 +341,7 @@ def _spans_for(
     cull_backfaces: bool,
     pixel_center: float,
 ) -> _RowSpans:
-    _check_mesh(where, verts_cam, faces)
+    check_mesh(where, verts_cam, faces)
     check_intrinsics(where, K)
     require_positive_int(where, "height", height)
     require_positive_int(where, "width", width)
