@@ -40,14 +40,17 @@ def test_every_config_field_is_documented():
             assert f.doc, f"{cls.__name__}.{f.name} has no docstring"
 
 
-def test_run_with_no_built_stage_says_what_is_missing(tmp_path, monkeypatch):
+def test_run_all_on_an_empty_root_runs_what_needs_no_recording(tmp_path, monkeypatch):
+    """Every DAG stage is built now: `run all` names no missing stage, and on a root without subjects only
+    the subject-free step (the head model tracking fits) has work."""
     monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
     from gsdata.dataset import init_root
 
     init_root(tmp_path / "root")
     rc, out, err = run_cli("run", "all", "--root", str(tmp_path / "root"))
     assert rc == 0, err
-    assert "not built yet" in err
+    assert "not built yet" not in err and "flame-model: 1 item(s) to run" in err
+    assert (tmp_path / "root" / "models" / "flame" / "model.json").exists()
 
 
 def test_eval_prints_json_of_the_stages_it_could_evaluate(tmp_path, monkeypatch):

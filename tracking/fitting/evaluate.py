@@ -48,7 +48,7 @@ def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: Trut
     K = torch.tensor(pyramid_intrinsics(camera.K, MATTE_DOWNSCALE), dtype=torch.float32)
     w2c = camera.world_2_cam.matrix
     h, w = camera.height // MATTE_DOWNSCALE, camera.width // MATTE_DOWNSCALE
-    f = torch.from_numpy(faces)
+    f = torch.from_numpy(np.array(faces))
     out = []
     for i, t in enumerate(frames):
         path = truth.matte(take, serial, int(t))

@@ -201,7 +201,7 @@ class Fitter:
             loss.backward()
             if self._finite(loss, optimiser):
                 optimiser.step()
-            schedule.step()
+                schedule.step()
             self.progress(stage, step + 1, steps)
         log.debug("%s: loss %.5f after %d steps", stage, float(loss.detach()), steps)
         return float(loss.detach())
