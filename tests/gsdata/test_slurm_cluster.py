@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -155,7 +156,9 @@ def test_stop_cancels_jobs_and_removes_everything(tmp_path: Path) -> None:
     if reason is not None:
         pytest.skip(reason)
     pid_file = tmp_path / "job.pid"
-    with LocalSlurm(tmp_path / "cluster") as cluster:
+    # Unix socket paths are limited to 107 bytes: pytest's tmp_path for this long test name can exceed it
+    base = Path(tempfile.mkdtemp(prefix="gss", dir="/tmp"))
+    with LocalSlurm(base / "cluster") as cluster:
         daemons = cluster.daemon_pids
         assert set(daemons) == {"munged", "slurmctld", "slurmd"}
         job_id = cluster.sbatch(["--output", "/dev/null", "--wrap", f"echo $$ > {pid_file}; exec sleep 300"])
@@ -167,4 +170,5 @@ def test_stop_cancels_jobs_and_removes_everything(tmp_path: Path) -> None:
         job_pid = int(pid_file.read_text())
     assert cluster.daemon_pids == {}
     assert all(_process_gone(pid) for pid in [*daemons.values(), job_pid])
-    assert not (tmp_path / "cluster").exists()
+    assert not (base / "cluster").exists()
+    base.rmdir()

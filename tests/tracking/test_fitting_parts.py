@@ -102,7 +102,7 @@ def test_shape_frames_spread_over_sequences_and_skip_unusable() -> None:
 
 
 def test_qa_flags_frames_over_thresholds() -> None:
-    qa = FrameQA(lmk_reproj_px=np.array([1.0, 9.0, 1.0, 1.0]), silhouette_iou=np.array([0.97, 0.97, 0.5, np.nan]),
+    qa = FrameQA(lmk_reproj_px=np.array([1.0, 12.0, 1.0, 1.0]), silhouette_iou=np.array([0.97, 0.97, 0.5, np.nan]),
                  photometric=np.array([0.01, 0.01, 0.01, np.nan]))
     assert qa.flagged(TrackConfig()) == [1, 2, 3]
     assert qa.summary()["silhouette_iou_mean"] == pytest.approx((0.97 * 2 + 0.5) / 3)

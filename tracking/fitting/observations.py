@@ -121,10 +121,9 @@ def load_observations(layout: Layout, subject: str, sequence: str, views: Sequen
                       valid: dict[str, Sequence[bool]], n_frames: int) -> SequenceObservations:
     """Read a sequence's landmark files for ``views``; images and mattes are read when asked for."""
     path3d = layout.landmarks_3d(subject, sequence)
-    try:
-        seq = SequenceLandmarks.load(path3d)
-    except FileNotFoundError as error:
-        raise ObservationError(f"{path3d}: missing; run `gsdata landmarks` first") from error
+    if not path3d.is_file():
+        raise ObservationError(f"{path3d}: missing; run `gsdata landmarks` first")
+    seq = SequenceLandmarks.load(path3d)
     if seq.n_frames != n_frames:
         raise ObservationError(f"{path3d}: {seq.n_frames} frames, the sequence has {n_frames}")
     C = len(views)
