@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 from gsdata.config import runtime_field
 
@@ -76,8 +75,6 @@ class TrackConfig:
     """Adam learning rate of shape coefficients."""
     lr_texture: float = 2e-2
     """Adam learning rate of the per-vertex albedo and the SH lighting."""
-    optimiser: Literal["adam", "lbfgs"] = "adam"
-    """'lbfgs' (L-BFGS with line search; steps count loss evaluations) or 'adam' (with the learning rates below)."""
     lr_final_scale: float = 0.05
     """Each stage's learning rates decay exponentially to this fraction of their start."""
     w_landmark: float = 1.0

@@ -69,6 +69,7 @@ def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: Trut
 
 
 def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
+    import cv2
     import torch
 
     from tracking.fitting.formats import read_tracking_npz
@@ -121,8 +122,6 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
                 if serial not in true_cams or serial not in calibrated:
                     continue
                 cam = true_cams[serial]
-                import cv2
-
                 w2c = cam.world_2_cam.matrix
                 rvec = cv2.Rodrigues(w2c[:3, :3])[0]
                 proj, _ = cv2.projectPoints(lmks.reshape(-1, 3), rvec, w2c[:3, 3], cam.K, cam.dist)

@@ -190,8 +190,6 @@ class Fitter:
             return float("nan")
         if lr is not None:
             groups = [{"params": groups, "lr": lr}]
-        if self.config.optimiser == "lbfgs":
-            return self._lbfgs(stage, groups, steps, closure)
         optimiser = torch.optim.Adam(groups)
         schedule = self._schedule(optimiser, steps)
         loss = torch.zeros(())
@@ -217,26 +215,6 @@ class Fitter:
         if not ok:
             self.skipped_steps += 1
         return ok
-
-    def _lbfgs(self, stage: str, groups: list, steps: int, closure: Callable[[], torch.Tensor]) -> float:
-        """L-BFGS with a strong-Wolfe line search over all parameters (steps counts loss evaluations)."""
-        params = [p for g in groups for p in g["params"]]
-        optimiser = torch.optim.LBFGS(params, lr=1.0, max_iter=steps, max_eval=steps, history_size=20,
-                                      tolerance_grad=1e-9, tolerance_change=1e-12, line_search_fn="strong_wolfe")
-        evaluations = 0
-
-        def evaluate() -> torch.Tensor:
-            nonlocal evaluations
-            optimiser.zero_grad(set_to_none=True)
-            loss = closure()
-            loss.backward()
-            evaluations += 1
-            self.progress(stage, min(evaluations, steps), steps)
-            return loss
-
-        loss = optimiser.step(evaluate)
-        self.progress(stage, steps, steps)
-        return float(loss.detach())
 
     def _schedule(self, optimiser: torch.optim.Optimizer, steps: int) -> torch.optim.lr_scheduler.LRScheduler:
         """Learning rates decaying exponentially to lr_final_scale of their start over ``steps``."""
@@ -331,8 +309,13 @@ class Fitter:
                     done += 1
                     self.progress("global", done, total)
 
-    def vertices(self, seq: FlameSequence) -> np.ndarray:
-        """(T, V, 3) float32 world vertices of a fitted sequence."""
+    def posed(self, seq: FlameSequence) -> tuple[np.ndarray, np.ndarray]:
+        """(T, V, 3) world vertices and (T, 68, 3) world landmarks of a fitted sequence, float32."""
         with torch.no_grad():
             values = {k: torch.from_numpy(getattr(seq, k)) for k in PER_FRAME}
-            return self.flame(torch.from_numpy(seq.shape), values).vertices.numpy()
+            out = self.flame(torch.from_numpy(seq.shape), values)
+            return out.vertices.numpy(), out.landmarks.numpy()
+
+    def vertices(self, seq: FlameSequence) -> np.ndarray:
+        """(T, V, 3) float32 world vertices of a fitted sequence."""
+        return self.posed(seq)[0]

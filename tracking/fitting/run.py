@@ -96,8 +96,7 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
     start = time.perf_counter()
     seq = fitter.track_sequence(refs, subject)
     seconds = time.perf_counter() - start
-    vertices = fitter.vertices(seq)
-    landmarks = _landmarks(fitter, seq)
+    vertices, landmarks = fitter.posed(seq)
     qa = frame_qa(vertices, landmarks, fitter.faces, refs, subject.albedo, subject.sh)
     flagged = qa.flagged(config)
 
@@ -131,16 +130,6 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
 
 def _listed(x: np.ndarray) -> list[float | None]:
     return [float(v) if np.isfinite(v) else None for v in x]
-
-
-def _landmarks(fitter: Fitter, seq) -> np.ndarray:  # noqa: ANN001 - FlameSequence
-    import torch
-
-    from tracking.fitting.params import PER_FRAME
-
-    with torch.no_grad():
-        values = {k: torch.from_numpy(getattr(seq, k)) for k in PER_FRAME}
-        return fitter.flame(torch.from_numpy(seq.shape), values).landmarks.numpy()
 
 
 def _write_sheet(path: Path, obs: SequenceObservations, vertices: np.ndarray, fitter: Fitter,
