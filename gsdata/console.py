@@ -16,16 +16,44 @@ _state = {"verbosity": 0}
 
 def setup(verbosity: int) -> None:
     """-q gives -1 (warnings and summaries only), -v 1 (debug), default 0 (info)."""
-    from rich.logging import RichHandler
-
     _state["verbosity"] = verbosity
     level = logging.WARNING if verbosity < 0 else logging.DEBUG if verbosity > 0 else logging.INFO
-    handler = RichHandler(console=stderr(), show_time=verbosity > 0, show_path=verbosity > 0,
-                          markup=False, rich_tracebacks=verbosity > 0)
     root = logging.getLogger("gsdata")
-    root.handlers[:] = [handler]
+    root.handlers[:] = [_Handler(verbosity)]
     root.setLevel(level)
     root.propagate = False
+
+
+def rich_output() -> bool:
+    """Whether people read stderr on a terminal. Rich renders there; pipes, CI logs and Slurm
+    files get the same lines plain (and gsdata spares rich's 0.1 s import on every command)."""
+    return "console" in _state or sys.stderr.isatty()
+
+
+class _Handler(logging.Handler):
+    """Log records through rich on a terminal, as plain 'LEVEL message' lines elsewhere."""
+
+    def __init__(self, verbosity: int):
+        super().__init__()
+        self.verbosity = verbosity
+        self._rich: logging.Handler | None = None
+        fmt = "%(asctime)s %(levelname)-8s %(message)s (%(name)s)" if verbosity > 0 else "%(levelname)-8s %(message)s"
+        self.setFormatter(logging.Formatter(fmt))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not rich_output():
+            try:
+                sys.stderr.write(self.format(record) + "\n")
+                sys.stderr.flush()
+            except Exception:  # noqa: BLE001 - logging must never raise
+                self.handleError(record)
+            return
+        if self._rich is None:
+            from rich.logging import RichHandler
+
+            self._rich = RichHandler(console=stderr(), show_time=self.verbosity > 0, show_path=self.verbosity > 0,
+                                     markup=False, rich_tracebacks=self.verbosity > 0)
+        self._rich.handle(record)
 
 
 def stderr():  # noqa: ANN201 - rich.console.Console, imported lazily
@@ -40,15 +68,23 @@ def quiet() -> bool:
     return _state["verbosity"] < 0
 
 
+def _line(text: str, style: str | None = None) -> None:
+    if rich_output():
+        stderr().print(text, markup=False, style=style)
+    else:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+
+
 def say(text: str) -> None:
     """A line for people (suppressed by -q)."""
     if not quiet():
-        stderr().print(text, markup=False)
+        _line(text)
 
 
 def summary(text: str) -> None:
     """The one-line summary that ends a long piece of work (always shown)."""
-    stderr().print(text, markup=False)
+    _line(text)
 
 
 class Progress:
@@ -57,7 +93,7 @@ class Progress:
     def __init__(self) -> None:
         self._bar = None
         self._tasks: dict[str, int] = {}
-        if not quiet() and stderr().is_terminal:
+        if not quiet() and rich_output() and stderr().is_terminal:
             from rich.progress import BarColumn, MofNCompleteColumn, Progress as RichProgress, TimeElapsedColumn
 
             self._bar = RichProgress("[bold]{task.description}", BarColumn(), MofNCompleteColumn(),
@@ -67,7 +103,7 @@ class Progress:
         if self._bar is not None:
             self._tasks[name] = self._bar.add_task(name, total=total)
         elif not quiet() and total:
-            stderr().print(f"{name}: {total} item(s) to run", markup=False)
+            _line(f"{name}: {total} item(s) to run")
 
     def advance(self, name: str, n: int = 1) -> None:
         if self._bar is not None and name in self._tasks:
@@ -83,5 +119,5 @@ class Progress:
 
 
 def fatal(message: str) -> None:
-    stderr().print(f"error: {message}", markup=False, style="bold red")
+    _line(f"error: {message}", style="bold red")
     sys.stderr.flush()

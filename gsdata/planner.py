@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 from dataclasses import dataclass, field
+from stat import S_ISDIR
 from typing import Any, Literal
 
 from gsdata.config import mapping_hash, to_mapping
@@ -97,7 +98,16 @@ def item_key(step: Step, phash: str, input_fps: dict[str, str]) -> str:
 def stats_signature(paths: list[str]) -> str:
     """A cheap signature of the stats (size, mtime, inode) of every file the paths cover: the
     stats themselves when short (most items), else their SHA-1."""
-    text = "\0".join(map(stat_text, paths if len(paths) < 2 else sorted(paths)))
+    parts = []
+    for path in paths if len(paths) < 2 else sorted(paths):
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            parts.append("-")
+            continue
+        # a file inline (the common case, 1e5 times in a no-op run); a directory walked
+        parts.append(stat_text(path) if S_ISDIR(st.st_mode) else f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}")
+    text = "\0".join(parts)
     return text if len(text) <= 200 else hashlib.sha1(text.encode()).hexdigest()
 
 
@@ -130,12 +140,26 @@ class Planner:
     def plan(self, step: Step, params: Any, flt: ItemFilter) -> StepPlan:
         cached_params = step.key_params(to_mapping(params, cached_only=True))
         phash = mapping_hash(cached_params)
-        records = self.state.records(step.name)
+        # The no-op fast path: for steps with static paths, an 'ok' record with this code
+        # version and params whose files have the stats they had when recorded is fresh. Only
+        # the columns that decision needs are read; full records load once something misses.
+        fast: dict[str, tuple[str, str, str, str, str]] = {}
+        if step.static_paths and not self.force and not self.pending.paths:
+            fast = self.state.fresh_candidates(step.name, step.version, phash)
+        records: dict[str, ItemRecord] | None = None
         planned = []
         for item in step.items(self.layout, params):
             if not flt.keeps(item):
                 continue
-            planned.append(self._plan_item(step, item, params, phash, cached_params, records.get(item.label)))
+            label = item.label
+            cand = fast.get(label)
+            if cand is not None and self._unchanged(cand):
+                planned.append(PlannedItem(step, item, "fresh", [], [], [], phash=phash, key=cand[0],
+                                           had_record=True))
+                continue
+            if records is None:
+                records = self.state.records(step.name)
+            planned.append(self._plan_item(step, item, params, phash, cached_params, records.get(label)))
         for p in planned:
             if p.verdict == "run":
                 for out in p.outputs:
@@ -154,23 +178,19 @@ class Planner:
         return ([os.fspath(p) for p in step.inputs(self.layout, item, params)],
                 [os.fspath(p) for p in step.all_outputs(self.layout, item, params)])
 
-    def _unchanged(self, rec: ItemRecord) -> bool:
-        """The no-op fast path: inputs and outputs have the stats they had when recorded."""
+    def _unchanged(self, cand: tuple[str, str, str, str, str]) -> bool:
+        """Inputs and outputs of a fast-path candidate (key, inputs, outputs, inputs_sig,
+        outputs_sig) have the stats they had when recorded."""
         prefix = self.prefix
-        text = rec.inputs_text
-        inputs = [prefix + line.partition("\t")[0] for line in text.split("\n")] if text else []
-        if stats_signature(inputs) != rec.inputs_sig:
+        _, inputs_text, outputs_text, inputs_sig, outputs_sig = cand
+        inputs = [prefix + line[:line.index("\t")] for line in inputs_text.split("\n")] if inputs_text else []
+        if stats_signature(inputs) != inputs_sig:
             return False
-        text = rec.outputs_text
-        outputs = [prefix + line.partition("\t")[0] for line in text.split("\n")] if text else []
-        return stats_signature(outputs) == rec.outputs_sig
+        outputs = [prefix + line[:line.index("\t")] for line in outputs_text.split("\n")] if outputs_text else []
+        return stats_signature(outputs) == outputs_sig
 
     def _plan_item(self, step: Step, item: Item, params: Any, phash: str, cached_params: dict,
                    rec: ItemRecord | None) -> PlannedItem:
-        static = (step.static_paths and not self.force and rec is not None and rec.status == "ok"
-                  and rec.code_version == step.version and rec.params_hash == phash)
-        if static and not self.pending.paths and self._unchanged(rec):
-            return PlannedItem(step, item, "fresh", [], [], [], phash=phash, key=rec.key, had_record=True)
         inputs, outputs = self._paths(step, item, params, phash, rec)
         planned = PlannedItem(step, item, "run", [], inputs, outputs, phash=phash, had_record=rec is not None,
                               failed_before=rec is not None and rec.status == "failed")

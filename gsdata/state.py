@@ -122,6 +122,18 @@ class State:
         )
         return {row[0]: ItemRecord(row) for row in rows}
 
+    def fresh_candidates(self, step: str, code_version: str,
+                         params_hash: str) -> dict[str, tuple[str, str, str, str, str]]:
+        """Items of a step whose last attempt succeeded with this code version and params:
+        label -> (key, inputs, outputs, inputs_sig, outputs_sig), the encoded columns unparsed.
+        The no-op fast path reads only these (a 1e5-item root in a tenth of the full records)."""
+        rows = self.conn.execute(
+            "SELECT item, key, inputs, outputs, inputs_sig, outputs_sig FROM items "
+            "WHERE step = ? AND status = 'ok' AND code_version = ? AND params_hash = ?",
+            (step, code_version, params_hash),
+        )
+        return {row[0]: row[1:] for row in rows}
+
     def record(self, rows: list[RecordRow]) -> None:
         """Write item records in one transaction (after their outputs were published)."""
         now = time.time()
@@ -197,15 +209,6 @@ class ItemRecord:
 
     params_hash = property(lambda self: self._row[12])
     inputs_sig = property(lambda self: self._row[13])
-
-    @property
-    def inputs_text(self) -> str:
-        """The encoded inputs column (path<TAB>fingerprint lines), unparsed."""
-        return self._row[5]
-
-    @property
-    def outputs_text(self) -> str:
-        return self._row[6]
 
     def _parsed(self, index: int, parse) -> dict:  # noqa: ANN001
         if self._cache is None:

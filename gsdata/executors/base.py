@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -110,6 +109,9 @@ class PoolExecutor(Executor):
     name = "local"
 
     def __init__(self, jobs: int):
+        import multiprocessing  # on use: a no-op run needs no pool (multiprocessing costs 60 ms)
+        from concurrent.futures import ProcessPoolExecutor
+
         self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, step_name: str, chunks: list[WorkChunk]) -> list[Handle]:
