@@ -197,6 +197,22 @@ def test_a_view_that_loses_the_mesh_still_backpropagates_zeros():
     assert float(away.grad.abs().sum()) == 0.0
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_a_collapsed_face_keeps_every_gradient_finite(dtype):
+    """A face whose vertices coincide on screen (a closed mouth slit) covers no pixel; its plane's 1 / area
+    must not turn the zero gradient it receives into NaN for the whole mesh (0 * inf)."""
+    verts, faces, K = sphere_in_view(8.0, 32, 32, dtype)
+    v = verts.clone()
+    v = torch.cat([v, v[faces[5, 0]][None].repeat(2, 1)])  # two more copies of one vertex
+    n = verts.shape[0]
+    collapsed = torch.tensor([[faces[5, 0].item(), n, n + 1]])
+    v = v.requires_grad_(True)
+    attributes = torch.ones(v.shape[0], 1, dtype=dtype)
+    out = render(v, torch.cat([faces, collapsed]), K, 32, 32, attributes=attributes, backend="torch")
+    (out.alpha.sum() + out.attributes.sum()).backward()
+    assert bool(torch.isfinite(v.grad).all()) and float(v.grad.abs().sum()) > 0.0
+
+
 def test_no_grey_seam_inside_the_head_where_the_jaw_meets_the_neck(head_mesh):
     verts, faces = head_mesh
     K = intrinsics(450.0, 320, 220, torch.float32)

@@ -427,7 +427,12 @@ def perspective_planes(
     # cross(a - p, b - p) = cross(a, b) + p.x (a.y - b.y) + p.y (b.x - a.x): twice the area of
     # (p, v_{i+1}, v_{i+2}), the unnormalised screen weight of vertex i
     const = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    scale = 1.0 / (const.sum(1, keepdim=True) * take(verts_cam[:, 2], faces))
+    denom = const.sum(1, keepdim=True) * take(verts_cam[:, 2], faces)
+    # A face of zero screen area (collapsed, e.g. a closed mouth slit, or seen exactly edge-on) covers no
+    # pixel centre, but the backward pass still multiplies its zero gradient by 1 / denom, and 0 * inf is
+    # NaN for every vertex of the mesh: such faces get a zero plane instead.
+    usable = denom != 0
+    scale = torch.where(usable, 1.0 / torch.where(usable, denom, torch.ones_like(denom)), torch.zeros_like(denom))
     coef = torch.stack([const, a[..., 1] - b[..., 1], b[..., 0] - a[..., 0]], 2) * scale[..., None]
     return torch.cat([xy[:, 0], coef.reshape(-1, 9)], 1)
 
