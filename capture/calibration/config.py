@@ -74,7 +74,11 @@ class CalibrationConfig:
     and p1, p2 of 5e-4 by < 0.1 px, but they trade off against k1, the focal length and the principal
     point. Measured on the 4-camera synthetic rig (30 board poses): freeing k2, p1 and p2 raises the worst
     rotation error from 0.048 to 0.073 deg; with ideal Gaussian corners the worst principal point error
-    goes from 1.8 to 4.5 px."""
+    goes from 1.8 to 4.5 px. The price of holding p1, p2 at 0 is a bias: with noise-free corners of lenses
+    with |p| <= 5e-4 the worst camera is off by 1.4-1.9 px in principal point and 0.07-0.09 deg in rotation
+    however many views (with p1, p2 free: exact). With ~0.08 px corner noise per axis, freeing them wins
+    from about 160 board poses on (4 cameras, 6 seeds: worst rotation median 0.045 against 0.082 deg;
+    at 240 poses 0.041 against 0.087): set fixed_coeffs = ["k2", "k3"] for long calibration takes."""
     min_corners_per_view: int = 8
     """Board corners a view needs (not all on one board row or column) to be used."""
     min_views_per_camera: int = 4
