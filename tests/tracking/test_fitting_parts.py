@@ -75,6 +75,10 @@ def test_subject_fit_round_trip_and_missing_key(tmp_path: Path) -> None:
     fit.save(tmp_path / "s.npz")
     back = SubjectFit.load(tmp_path / "s.npz")
     assert np.array_equal(back.shape, fit.shape) and back.flame_version == "synthetic"
+    assert back.landmark_offsets is None
+    offsets = np.full((68, 3), 0.002, np.float32)
+    SubjectFit(fit.shape, fit.albedo, fit.sh, "synthetic", landmark_offsets=offsets).save(tmp_path / "o.npz")
+    assert np.array_equal(SubjectFit.load(tmp_path / "o.npz").landmark_offsets, offsets)
     np.savez(tmp_path / "bad.npz", shape=fit.shape)
     with pytest.raises(ValueError, match=r"bad.npz: keys \['albedo', 'sh', 'flame_version'\] missing"):
         SubjectFit.load(tmp_path / "bad.npz")
@@ -111,3 +115,4 @@ def test_qa_flags_frames_over_thresholds() -> None:
 def test_frontal_camera_is_the_one_along_the_mean_view() -> None:
     cameras = {f"c{i}": _camera([0.0] * 5, yaw_deg=y) for i, y in enumerate((-40.0, -5.0, 30.0))}
     assert frontal_camera(cameras) == "c1"
+

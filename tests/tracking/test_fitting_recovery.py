@@ -138,3 +138,17 @@ def test_fitter_recovers_shape_pose_and_expression(head) -> None:  # noqa: ANN00
     assert neutral > 1.3 * err_mm, (neutral, err_mm)  # expression and jaw were fitted, not left at rest
     assert jaw_err < 0.05, (seq.jaw_pose[:, 0], rows["jaw_pose"][:, 0])
     assert seq.flame_version == "synthetic" and seq.frames.tolist() == [0, 1, 2, 3]
+
+
+def test_landmark_offsets_turn_with_the_head(head) -> None:  # noqa: ANN001
+    fitter = Fitter(HeadModel(assets=head.assets, version="synthetic", source="test"), TrackConfig())
+    params = FrameParams(1, fitter.layer.n_expr)
+    with torch.no_grad():
+        params.rotation[0] = torch.tensor([0.0, np.pi / 2, 0.0])  # a quarter turn about +y: x -> -z
+        out = fitter.flame(torch.zeros(fitter.layer.n_shape), params.values())
+        assert torch.equal(fitter.detected_landmarks(out, params.values()), out.landmarks)  # none fitted yet
+        fitter.landmark_offsets = torch.zeros(68, 3)
+        fitter.landmark_offsets[30] = torch.tensor([0.003, 0.0, 0.0])
+        moved = fitter.detected_landmarks(out, params.values()) - out.landmarks
+    assert torch.allclose(moved[0, 30], torch.tensor([0.0, 0.0, -0.003]), atol=1e-7)
+    assert float(moved[0, :30].abs().max()) == 0.0

@@ -4,7 +4,6 @@ cameras looking at the astronaut photo as a plane in the world, against a plain 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np

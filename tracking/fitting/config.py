@@ -29,8 +29,10 @@ class TrackConfig:
     """Image pyramid level (1, 2 or 4) the silhouette and colour terms compare against."""
     val_camera: str | None = None
     """Camera of the GaussianAvatars val split, held out of its train split (default: the most frontal one)."""
-    shape_frames: int = 4
-    """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed)."""
+    shape_frames: int = 8
+    """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed). On the CI
+    rig (with the silhouette weights below) 8 frames track SA1 to 2.8 mm against 3.6 mm with 4; the subject
+    stage's time grows in proportion."""
     rigid_steps: int = 100
     """Steps of the rigid stage (rotation + translation from the 3D landmarks)."""
     landmark_steps: int = 200
@@ -84,8 +86,23 @@ class TrackConfig:
     by a few pixels, the images are not."""
     w_landmark_3d: float = 1.0
     """Weight of the 3D landmark term (triangulated points, in mm^2 / 10)."""
-    w_silhouette: float = 3.0
-    """Weight of the silhouette term (mean squared alpha difference in the head's box)."""
+    landmark_offsets: bool = True
+    """Fit, in the subject's colour rounds, one 3D offset per landmark (in the head's frame, shared by every
+    frame) between the model's landmark embedding and where the 2D detector puts that point, then hold them
+    while tracking: the detector's constant disagreement with the embedding stops pulling shape and
+    expression, and its frame-to-frame motion still constrains them."""
+    w_landmark_offset: float = 1e-3
+    """Weight of the L2 prior on the landmark offsets (mm^2, mean over landmarks)."""
+    lr_landmark_offset: float = 1e-3
+    """Adam learning rate of the landmark offsets (metres)."""
+    w_silhouette: float = 0.5
+    """Weight of the silhouette term (squared alpha difference against the matte) in the silhouette rounds.
+    The outline depends on the whole head, whose shape the landmarks do not fix: a strong weight turns the
+    head to fit a wrong outline (CI rig, weight 3: the face 2.6 deg off in yaw and 3 mm sideways, 4.3 mm
+    face error at the shape frames; 0.5: 3.6 mm with 4 frames, 2.9 mm with 8)."""
+    w_silhouette_photo: float = 0.5
+    """Weight of the silhouette term once colour takes over (the subject's colour rounds and tracking);
+    tracking error is the same at 3 and at 0.5, jitter lower at 0.5 (2.0 against 2.4)."""
     w_photo: float = 30.0
     """Weight of the photometric term (mean absolute colour difference over covered pixels), VHAP's 30."""
     w_shape_reg: float = 1e-3

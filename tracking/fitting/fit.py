@@ -19,6 +19,7 @@ from tracking.fitting.model import HeadModel
 from tracking.fitting.objective import FrameRef, image_terms, landmark_terms
 from tracking.fitting.params import PER_FRAME, FlameSequence
 from tracking.flame import FlameLayer, FlameOutput
+from tracking.flame.lbs import rodrigues
 
 log = logging.getLogger(__name__)
 
@@ -39,10 +40,15 @@ class SubjectFit:
     sh: np.ndarray
     """(9, 3) float32 SH lighting, world frame."""
     flame_version: str
+    landmark_offsets: np.ndarray | None = None
+    """(68, 3) float32 offsets, in the head's frame (metres), from the model's landmark embedding to where
+    the 2D detector puts each point; None: none fitted (zeros)."""
 
     def save(self, path) -> None:  # noqa: ANN001 - str or Path
+        extra = {} if self.landmark_offsets is None else {"landmark_offsets": self.landmark_offsets}
         with open(path, "wb") as handle:
-            np.savez(handle, shape=self.shape, albedo=self.albedo, sh=self.sh, flame_version=np.array(self.flame_version))
+            np.savez(handle, shape=self.shape, albedo=self.albedo, sh=self.sh,
+                     flame_version=np.array(self.flame_version), **extra)
 
     @classmethod
     def load(cls, path) -> SubjectFit:  # noqa: ANN001
@@ -50,8 +56,9 @@ class SubjectFit:
             missing = [k for k in ("shape", "albedo", "sh", "flame_version") if k not in data]
             if missing:
                 raise ValueError(f"{path}: keys {missing} missing (written by the track-subject step)")
+            offsets = data["landmark_offsets"] if "landmark_offsets" in data else None
             return cls(shape=data["shape"], albedo=data["albedo"], sh=data["sh"],
-                       flame_version=str(data["flame_version"]))
+                       flame_version=str(data["flame_version"]), landmark_offsets=offsets)
 
 
 class FrameParams(torch.nn.Module):
@@ -90,6 +97,15 @@ class Fitter:
             neutral = self.flame(torch.zeros(self.layer.n_shape), FrameParams(1, self.layer.n_expr).values())
         self.neutral_landmarks = neutral.landmarks[0].numpy().astype(np.float64)
         self.root_joint = neutral.joints[0, 0].numpy().astype(np.float64)
+        self.landmark_offsets = torch.zeros(neutral.landmarks.shape[1], 3)
+        """(68, 3) detector-minus-embedding offsets in the head's frame: fitted by fit_subject, held while
+        tracking (see TrackConfig.landmark_offsets)."""
+
+    def detected_landmarks(self, out: FlameOutput, values: dict[str, torch.Tensor]) -> torch.Tensor:
+        """(B, 68, 3) where the 2D detector is expected to see the landmarks: the embedding's points plus the
+        subject's offsets, turned with the head."""
+        turned = torch.einsum("bij,lj->bli", rodrigues(values["rotation"]), self.landmark_offsets)
+        return out.landmarks + turned
 
     def flame(self, shape: torch.Tensor, values: dict[str, torch.Tensor]) -> FlameOutput:
         """FLAME of shape (S,) and per-frame values (B, width) by PER_FRAME key."""
@@ -124,14 +140,17 @@ class Fitter:
               use_3d: bool, sigma_px: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         c = self.config
         out = self.flame(shape, values)
-        l2d, l3d = landmark_terms(out.landmarks, refs)
+        landmarks = self.detected_landmarks(out, values)
+        l2d, l3d = landmark_terms(landmarks, refs)
         loss = (c.w_landmark_photo if photo else c.w_landmark) * l2d + (c.w_landmark_3d * l3d if use_3d else 0.0)
         if images:
             albedo, sh = appearance if appearance is not None else (None, None)
             sil, col = image_terms(out.vertices, self.faces, refs, albedo, sh, photo=photo,
                                    sigma_px=sigma_px or c.sigma_px)
-            loss = loss + c.w_silhouette * sil + c.w_photo * col
-        return loss + self._regulariser(shape, values), out.landmarks
+            loss = loss + (c.w_silhouette_photo if photo else c.w_silhouette) * sil + c.w_photo * col
+        if self.landmark_offsets.requires_grad:
+            loss = loss + c.w_landmark_offset * ((self.landmark_offsets * 1000.0) ** 2).sum(-1).mean()
+        return loss + self._regulariser(shape, values), landmarks
 
     def fit_subject(self, refs: Sequence[FrameRef]) -> tuple[SubjectFit, dict[str, np.ndarray]]:
         """Shape, albedo and lighting from the frames ``refs`` (spread over the subject's sequences)."""
@@ -154,6 +173,11 @@ class Fitter:
             self._optimise(f"silhouette {sigma:g}px", self._rigid_groups(params), c.silhouette_steps, None,
                            lambda sigma=sigma: self._loss(shape, params.values(), refs, None, images=True,
                                                           photo=False, use_3d=True, sigma_px=sigma)[0])
+        # the detector's constant disagreement with the embedding, free only once the images pin the geometry
+        offsets = torch.nn.Parameter(torch.zeros_like(self.landmark_offsets))
+        offset_groups = [{"params": [offsets], "lr": c.lr_landmark_offset * c.photo_lr_scale}]
+        if c.landmark_offsets:
+            self.landmark_offsets = offsets
         for round_ in range(c.photo_rounds):
             with torch.no_grad():
                 albedo.copy_(sample_albedo(self.flame(shape, params.values()).vertices, self.faces, refs, sh))
@@ -163,12 +187,15 @@ class Fitter:
             # the albedo is held while the geometry moves: free, it would absorb the misalignment the
             # geometry should remove; the next round re-samples it at the improved geometry
             self._optimise(f"colour {round_ + 1}", [*self._groups(params, shape, c.photo_lr_scale),
-                                                    {"params": [sh], "lr": c.lr_texture * c.photo_lr_scale}],
+                                                    {"params": [sh], "lr": c.lr_texture * c.photo_lr_scale},
+                                                    *(offset_groups if c.landmark_offsets else [])],
                            c.photo_steps, None,
                            lambda: self._loss(shape, params.values(), refs, (albedo, sh), images=True, photo=True,
                                               use_3d=False)[0])
+        self.landmark_offsets = offsets.detach().clone()
         fit = SubjectFit(shape=shape.detach().numpy().copy(), albedo=albedo.detach().clamp(0, 1).numpy().copy(),
-                         sh=sh.detach().numpy().copy(), flame_version=self.model.version)
+                         sh=sh.detach().numpy().copy(), flame_version=self.model.version,
+                         landmark_offsets=self.landmark_offsets.numpy().copy())
         return fit, params.numpy()
 
     def _groups(self, params: FrameParams, shape: torch.Tensor | None, scale: float = 1.0) -> list[dict]:
@@ -227,6 +254,8 @@ class Fitter:
         c = self.config
         shape = torch.from_numpy(subject.shape)
         appearance = (torch.from_numpy(subject.albedo), torch.from_numpy(subject.sh))
+        if subject.landmark_offsets is not None:
+            self.landmark_offsets = torch.from_numpy(np.asarray(subject.landmark_offsets, np.float32))
         T = len(refs)
         params = FrameParams(T, self.layer.n_expr)
         previous: dict[str, torch.Tensor] | None = None
@@ -310,11 +339,12 @@ class Fitter:
                     self.progress("global", done, total)
 
     def posed(self, seq: FlameSequence) -> tuple[np.ndarray, np.ndarray]:
-        """(T, V, 3) world vertices and (T, 68, 3) world landmarks of a fitted sequence, float32."""
+        """(T, V, 3) world vertices and (T, 68, 3) world landmarks of a fitted sequence, float32: the
+        landmarks where the detector is expected to see them (with the subject's offsets)."""
         with torch.no_grad():
             values = {k: torch.from_numpy(getattr(seq, k)) for k in PER_FRAME}
             out = self.flame(torch.from_numpy(seq.shape), values)
-            return out.vertices.numpy(), out.landmarks.numpy()
+            return out.vertices.numpy(), self.detected_landmarks(out, values).numpy()
 
     def vertices(self, seq: FlameSequence) -> np.ndarray:
         """(T, V, 3) float32 world vertices of a fitted sequence."""

@@ -73,7 +73,8 @@ def fit_subject(layout: Layout, s: str, config: TrackConfig, progress: Progress
     start = time.perf_counter()
     fit, _ = fitter.fit_subject(refs)
     metrics = {"shape_frames": len(refs), "seconds": time.perf_counter() - start,
-               "shape_norm": float(np.linalg.norm(fit.shape)), "skipped_steps": fitter.skipped_steps}
+               "shape_norm": float(np.linalg.norm(fit.shape)), "skipped_steps": fitter.skipped_steps,
+               "landmark_offset_mm_mean": float(np.linalg.norm(fit.landmark_offsets, axis=1).mean() * 1000.0)}
     warnings = [SYNTHETIC_NOTE] if model.synthetic else []
     return fit, metrics, warnings
 

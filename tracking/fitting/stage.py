@@ -11,7 +11,7 @@ from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 from tracking.fitting.config import TrackConfig
 
-CODE_VERSION = "1"
+CODE_VERSION = "2"
 
 
 MODEL_FIELDS = ("flame_dir", "teeth")
