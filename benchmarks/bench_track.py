@@ -2,7 +2,7 @@
 
 Builds the rig and runs the chain up to the landmarks (not timed), then times `gsdata run track-subject`
 and `gsdata run track` with two jobs. Set GSDATA_BENCH_TRACK_ROOT to a prepared dataset root to skip the
-preparation. The baseline measured in the same run is one forward + backward pass of the differentiable
+preparation (its tracking outputs are removed and made again). The baseline measured in the same run is one forward + backward pass of the differentiable
 renderer over every view of a frame (the unit the fitter repeats), so `track_frame_in_render_passes` says how
 many such passes a tracked frame costs, whatever the machine.
 """
@@ -75,14 +75,17 @@ def main() -> dict:
     given = os.environ.get("GSDATA_BENCH_TRACK_ROOT")
     with tempfile.TemporaryDirectory(prefix="gsdata-bench-track-") as tmp:
         root = Path(given) if given else _prepare(Path(tmp))
-        subject_s = _gsdata("run", "track-subject", "--root", str(root), "-j", "2", "--force")
-        track_s = _gsdata("run", "track", "--root", str(root), "-j", "2", "--force")
+        # only the tracking steps rerun (--force would rerun the whole chain upstream of them too)
+        _gsdata("clean", "track-subject", "track", "track-export", "--root", str(root))
+        subject_s = _gsdata("run", "track-subject", "--root", str(root), "-j", "2")
+        track_s = _gsdata("run", "track", "--root", str(root), "-j", "2")
         reports = _report(root, "track")
         frames = sum(r["metrics"]["frames"] for r in reports)
         item_s = sum(r["metrics"]["seconds"] for r in reports)
         render_s = _render_pass(root)
         per_frame = item_s / max(frames, 1)
         return {"frames": frames, "track_subject_s": round(subject_s, 2), "track_wall_s": round(track_s, 2),
+                "note": "track_wall_s includes the GaussianAvatars export",
                 "track_s_per_frame_wall": round(track_s / max(frames, 1), 3),
                 "track_s_per_frame_item": round(per_frame, 3), "render_pass_s": round(render_s, 4),
                 "track_frame_in_render_passes": round(per_frame / render_s, 1)}
