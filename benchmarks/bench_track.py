@@ -2,9 +2,10 @@
 
 Builds the rig and runs the chain up to the landmarks (not timed), then times `gsdata run track-subject`
 and `gsdata run track` with two jobs. Set GSDATA_BENCH_TRACK_ROOT to a prepared dataset root to skip the
-preparation (its tracking outputs are removed and made again). The baseline measured in the same run is one forward + backward pass of the differentiable
-renderer over every view of a frame (the unit the fitter repeats), so `track_frame_in_render_passes` says how
-many such passes a tracked frame costs, whatever the machine.
+preparation (its tracking outputs are removed and made again). The baseline measured in the same run is one
+forward + backward pass of the differentiable renderer over every view of a frame (the unit the fitter
+repeats), so `track_frame_in_render_passes` says how many such passes a tracked frame costs, whatever the
+machine.
 """
 
 from __future__ import annotations

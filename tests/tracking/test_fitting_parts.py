@@ -115,4 +115,3 @@ def test_qa_flags_frames_over_thresholds() -> None:
 def test_frontal_camera_is_the_one_along_the_mean_view() -> None:
     cameras = {f"c{i}": _camera([0.0] * 5, yaw_deg=y) for i, y in enumerate((-40.0, -5.0, 30.0))}
     assert frontal_camera(cameras) == "c1"
-
