@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -158,17 +159,19 @@ def test_stop_cancels_jobs_and_removes_everything(tmp_path: Path) -> None:
     pid_file = tmp_path / "job.pid"
     # Unix socket paths are limited to 107 bytes: pytest's tmp_path for this long test name can exceed it
     base = Path(tempfile.mkdtemp(prefix="gss", dir="/tmp"))
-    with LocalSlurm(base / "cluster") as cluster:
-        daemons = cluster.daemon_pids
-        assert set(daemons) == {"munged", "slurmctld", "slurmd"}
-        job_id = cluster.sbatch(["--output", "/dev/null", "--wrap", f"echo $$ > {pid_file}; exec sleep 300"])
-        deadline = time.monotonic() + 30
-        while not (pid_file.exists() and pid_file.read_text().strip()) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        (record,) = cluster.jobs(job_id)
-        assert record.state == "RUNNING"
-        job_pid = int(pid_file.read_text())
-    assert cluster.daemon_pids == {}
-    assert all(_process_gone(pid) for pid in [*daemons.values(), job_pid])
-    assert not (base / "cluster").exists()
-    base.rmdir()
+    try:
+        with LocalSlurm(base / "cluster") as cluster:
+            daemons = cluster.daemon_pids
+            assert set(daemons) == {"munged", "slurmctld", "slurmd"}
+            job_id = cluster.sbatch(["--output", "/dev/null", "--wrap", f"echo $$ > {pid_file}; exec sleep 300"])
+            deadline = time.monotonic() + 30
+            while not (pid_file.exists() and pid_file.read_text().strip()) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            (record,) = cluster.jobs(job_id)
+            assert record.state == "RUNNING"
+            job_pid = int(pid_file.read_text())
+        assert cluster.daemon_pids == {}
+        assert all(_process_gone(pid) for pid in [*daemons.values(), job_pid])
+        assert not (base / "cluster").exists()
+    finally:  # a failed assertion must not leave the folder in /tmp
+        shutil.rmtree(base, ignore_errors=True)

@@ -152,3 +152,12 @@ def test_landmark_offsets_turn_with_the_head(head) -> None:  # noqa: ANN001
         moved = fitter.detected_landmarks(out, params.values()) - out.landmarks
     assert torch.allclose(moved[0, 30], torch.tensor([0.0, 0.0, -0.003]), atol=1e-7)
     assert float(moved[0, :30].abs().max()) == 0.0
+
+
+def test_a_non_finite_step_is_skipped_and_counted(head) -> None:  # noqa: ANN001
+    fitter = Fitter(HeadModel(assets=head.assets, version="synthetic", source="test"), TrackConfig())
+    p = torch.nn.Parameter(torch.tensor([1.0, 2.0]))
+    fitter._optimise("nan", [p], 3, 0.1, lambda: (p * torch.tensor([float("nan"), 1.0])).sum())
+    assert fitter.skipped_steps == 3 and p.tolist() == [1.0, 2.0]  # no step taken, nothing poisoned
+    fitter._optimise("finite", [p], 3, 0.1, lambda: (p ** 2).sum())
+    assert fitter.skipped_steps == 3 and float(p.detach().abs().sum()) < 3.0

@@ -175,9 +175,10 @@ class Fitter:
                                                           photo=False, use_3d=True, sigma_px=sigma)[0])
         # the detector's constant disagreement with the embedding, free only once the images pin the geometry
         offsets = torch.nn.Parameter(torch.zeros_like(self.landmark_offsets))
-        offset_groups = [{"params": [offsets], "lr": c.lr_landmark_offset * c.photo_lr_scale}]
+        offset_groups = []
         if c.landmark_offsets:
             self.landmark_offsets = offsets
+            offset_groups = [{"params": [offsets], "lr": c.lr_landmark_offset * c.photo_lr_scale}]
         for round_ in range(c.photo_rounds):
             with torch.no_grad():
                 albedo.copy_(sample_albedo(self.flame(shape, params.values()).vertices, self.faces, refs, sh))
@@ -188,7 +189,7 @@ class Fitter:
             # geometry should remove; the next round re-samples it at the improved geometry
             self._optimise(f"colour {round_ + 1}", [*self._groups(params, shape, c.photo_lr_scale),
                                                     {"params": [sh], "lr": c.lr_texture * c.photo_lr_scale},
-                                                    *(offset_groups if c.landmark_offsets else [])],
+                                                    *offset_groups],
                            c.photo_steps, None,
                            lambda: self._loss(shape, params.values(), refs, (albedo, sh), images=True, photo=True,
                                               use_3d=False)[0])
@@ -232,8 +233,9 @@ class Fitter:
         return float(loss.detach())
 
     def _finite(self, loss: torch.Tensor, optimiser: torch.optim.Optimizer) -> bool:
-        """False (and the step skipped, counted in skipped_steps) when the loss or a gradient is not finite:
-        a degenerate projected edge can give one NaN, and one NaN step would poison every later frame."""
+        """False (and the step skipped, counted in skipped_steps) when the loss or a gradient is not finite.
+        A guard: one NaN step would poison every later frame. The one cause seen (a collapsed face's plane in
+        the rasterizer, 0 * inf in backward) is fixed there; a nonzero count in a report is a new bug."""
         ok = bool(torch.isfinite(loss))
         for group in optimiser.param_groups:
             for p in group["params"]:
