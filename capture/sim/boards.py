@@ -2,8 +2,11 @@
 
 All images are linear RGB float32 (H,W,3) as the sensor would see them (distortion included), to be
 mosaicked by capture.sim.sensor. Planar targets are rendered exactly: the target texture is warped
-into a pinhole image by the plane's homography at SUPERSAMPLE x resolution, box-downsampled, and
-remapped through the camera's distortion maps; then composited over the camera's background plate.
+into a pinhole image by the plane's homography at SUPERSAMPLE x resolution, remapped through the
+distortion maps of that finer camera, and box-downsampled (the lens bends the light before the pixels
+integrate it); then composited over the camera's background plate. Remapping after the downsample
+instead would resample box-filtered edges bilinearly, which moves them by up to ~0.08 px depending on
+their sub-pixel phase: on the 4-camera rig that put a common 0.018 px error on the corners of each view.
 
 Ground truth comes from geometry, never from the images: board corners are the board's chessboard
 corners projected with cv2.projectPoints (distortion included), with the ids CharucoDetector uses;
@@ -30,6 +33,8 @@ from capture.colour_chart import CHART_COLUMNS, CHART_ROWS, macbeth_linear
 from capture.sim.cameras import SimCamera
 
 SUPERSAMPLE = 2
+PSF_SIGMA_PX = 0.5
+"""The lens's point spread, a Gaussian of this standard deviation in sensor pixels."""
 TEXELS_PER_SQUARE = 120
 BOARD_WHITE = 0.80
 BOARD_BLACK = 0.03
@@ -177,7 +182,7 @@ class _Renderer:
 
     @cached_property
     def maps(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.camera.distortion_maps()
+        return self.camera.scaled(SUPERSAMPLE).distortion_maps()
 
     def plane(self, texture: np.ndarray, texel_m: float,
               world_from_plane: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,13 +200,17 @@ class _Renderer:
         warp = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
         colour = cv2.warpPerspective(texture, homography, size, **warp)
         coverage = cv2.warpPerspective(np.ones(texture.shape[:2], np.float32), homography, size, **warp)
-        coarse = (self.camera.width, self.camera.height)
-        colour = cv2.resize(colour, coarse, interpolation=cv2.INTER_AREA)
-        coverage = cv2.resize(coverage, coarse, interpolation=cv2.INTER_AREA)
         map_x, map_y = self.maps
         remap = dict(interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
         colour = cv2.remap(colour, map_x, map_y, **remap)
         coverage = cv2.remap(coverage, map_x, map_y, **remap)
+        if PSF_SIGMA_PX > 0:
+            sigma = PSF_SIGMA_PX * SUPERSAMPLE
+            colour = cv2.GaussianBlur(colour, (0, 0), sigma)
+            coverage = cv2.GaussianBlur(coverage, (0, 0), sigma)
+        coarse = (self.camera.width, self.camera.height)
+        colour = cv2.resize(colour, coarse, interpolation=cv2.INTER_AREA)
+        coverage = cv2.resize(coverage, coarse, interpolation=cv2.INTER_AREA)
         return colour.reshape(coverage.shape + (-1,)), coverage
 
 
