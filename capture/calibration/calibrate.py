@@ -127,7 +127,8 @@ def _observations(intrinsics: Mapping[str, CameraIntrinsics], frame_index: Mappi
 
 
 def _camera_reports(result: BundleResult, obs: Observations, intrinsics: Mapping[str, CameraIntrinsics],
-                    frames: Sequence[int]) -> tuple[tuple[CameraReport, ...], dict[str, UsedCorners]]:
+                    frames: Sequence[int], found: Mapping[str, CameraDetections],
+                    refine: bool) -> tuple[tuple[CameraReport, ...], dict[str, UsedCorners]]:
     residuals = result.state.project(obs) - obs.uv
     reports, kept = [], {}
     for c, (serial, intr) in enumerate(intrinsics.items()):
@@ -140,7 +141,9 @@ def _camera_reports(result: BundleResult, obs: Observations, intrinsics: Mapping
             serial=serial, views_used=len(np.unique(obs.frame[keep])), oblique_views_dropped=intr.oblique_dropped,
             corners_used=int(keep.sum()), corners_rejected=int(mine.sum() - keep.sum()),
             rms_px=float(np.sqrt(np.mean(norms**2))), residual_percentiles_px=residual_percentiles(norms),
-            single_camera_rms_px=intr.rms_px))
+            single_camera_rms_px=intr.rms_px,
+            corners_refined_fraction=(found[serial].corners_refined / max(1, found[serial].corners_found)
+                                      if refine else float("nan"))))
     return tuple(reports), kept
 
 
@@ -155,7 +158,7 @@ def calibrate(images: Mapping[str, Sequence[Image | None]], board: BoardLike | N
     if board is not None:
         config = replace(config, board=Board.of(board))
     board = config.board
-    found = detect_all(images, board, config.min_corners_per_view)
+    found = detect_all(images, board, config.min_corners_per_view, config.refine_corners)
     _check_detections(found, board, config)
     all_frames = sorted({d.frame for cam in found.values() for d in cam.detections})
     fit_frames, held_frames = split_frames(all_frames, config.held_out_fraction)
@@ -174,7 +177,7 @@ def calibrate(images: Mapping[str, Sequence[Image | None]], board: BoardLike | N
     cameras = {serial: CalibratedCamera(width=intr.width, height=intr.height, K=state.K[c], dist=state.dist[c],
                                         world_2_cam=opencv_pose(state.cam_from_world[c]), model=config.distortion)
                for c, (serial, intr) in enumerate(intrinsics.items())}
-    camera_reports, used = _camera_reports(result, obs, intrinsics, frames)
+    camera_reports, used = _camera_reports(result, obs, intrinsics, frames, found, config.refine_corners)
     threshold = result.rounds[-2].threshold_px if len(result.rounds) > 1 else float("inf")
     held_out = validate_held_out(held_frames, {s: list(c.detections) for s, c in found.items()}, cameras,
                                  threshold, config)

@@ -68,24 +68,28 @@ class CalibrationConfig:
     """The ChArUco board that was filmed (squares, ArUco dictionary, square and marker length, legacy layout)."""
     distortion: DistortionModel = DistortionModel.OPENCV5
     """Lens model estimated for every camera."""
-    fixed_coeffs: tuple[str, ...] = ("k2", "k3", "p1", "p2")
+    fixed_coeffs: tuple[str, ...] = ("k3",)
     """Distortion coefficients of the model held at 0 (names from k1, k2, p1, p2, k3, k4, k5, k6). With long
-    lenses (the rig's ~30 deg field of view, normalised radius <= 0.27) k2 and k3 move a corner by < 0.03 px
-    and p1, p2 of 5e-4 by < 0.1 px, but they trade off against k1, the focal length and the principal
-    point. Measured on the 4-camera synthetic rig (30 board poses): freeing k2, p1 and p2 raises the worst
-    rotation error from 0.048 to 0.073 deg; with ideal Gaussian corners the worst principal point error
-    goes from 1.8 to 4.5 px. The price of holding p1, p2 at 0 is a bias: with noise-free corners of lenses
-    with |p| <= 5e-4 the worst camera is off by 1.4-1.9 px in principal point and 0.07-0.09 deg in rotation
-    however many views (with p1, p2 free: exact). With ~0.08 px corner noise per axis, freeing them wins
-    from about 160 board poses on (4 cameras, 6 seeds: worst rotation median 0.045 against 0.082 deg;
-    at 240 poses 0.041 against 0.087): set fixed_coeffs = ["k2", "k3"] for long calibration takes."""
+    lenses (the rig's ~30 deg field of view, normalised radius <= 0.27) k3 moves a corner by < 0.01 px but
+    trades off against k1, k2 and the focal length. Tangential terms must be free: with |p| <= 5e-4 (the
+    synthetic lenses) holding p1, p2 at 0 leaves the worst camera 1.4-1.9 px off in principal point and
+    0.07-0.09 deg in rotation however precise the corners. That was the default while the corners had
+    ~0.08 px noise per axis, which needed ~160 board poses before freeing p1, p2 paid; with the refined
+    corners (refine_corners, 0.010-0.013 px RMS) 40 poses suffice. Worst camera of 4 over 6 seeds, 40 poses,
+    corners with 0.015 px noise per axis: 0.015 deg median, 0.026 worst, against 0.083 and 0.097 with p1, p2
+    held; the CI rig: 0.014 deg."""
+    refine_corners: bool = True
+    """Move every detected corner to where a blurred-saddle model of its two edges, fitted in linear light
+    over bands along the board's grid lines, puts it (capture.calibration.refine). On the synthetic rig
+    (views under 60 deg) this takes the corners' error from 0.117 to 0.010 px RMS; off, the
+    CharucoDetector's own cornerSubPix positions are used."""
     min_corners_per_view: int = 8
     """Board corners a view needs (not all on one board row or column) to be used."""
     min_views_per_camera: int = 4
     """Usable views a camera needs for its intrinsics; fewer is an error naming the camera."""
     max_obliquity_deg: float = 60.0
     """Views whose board is seen more obliquely than this (angle between the board normal and the line of
-    sight) are dropped: on the synthetic rig corner error grows from 0.12-0.16 px below 60 deg to
+    sight) are dropped: on the synthetic rig CharucoDetector's corner error grows from 0.12-0.16 px below 60 deg to
     0.37-0.69 px beyond."""
     robust_loss: str = "huber"
     """Robust loss of the bundle adjustment (and of the held-out board pose fits): linear, huber, soft_l1,

@@ -1,4 +1,8 @@
-"""ChArUco corner detection (OpenCV >= 4.7 CharucoDetector) in linear or 8-bit images."""
+"""ChArUco corner detection (OpenCV >= 4.7 CharucoDetector) in linear or 8-bit images.
+
+The detector finds the markers and the corners; :mod:`capture.calibration.refine` then moves each corner to
+where a model of its two edges puts it (``refine=True``, the default of CalibrationConfig).
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ import numpy as np
 
 from capture.calibration.board import Board
 from capture.calibration.errors import CalibrationError
+from capture.calibration.refine import linear_gray, refine_corners
 
 Image = np.ndarray
 
@@ -40,6 +45,10 @@ class CameraDetections:
     """Images given (not None)."""
     markers_seen: int
     """ArUco markers found over all images; markers without corners point at a wrong board config."""
+    corners_found: int = 0
+    """Corners of the kept views."""
+    corners_refined: int = 0
+    """Of those, the corners whose edge-model fit was kept (the others keep the detector's position)."""
 
 
 def to_gray8(image: Image, where: str) -> np.ndarray:
@@ -74,11 +83,12 @@ def detect_view(gray: np.ndarray, detector: cv2.aruco.CharucoDetector) -> tuple[
     return ids[order], corners.reshape(-1, 2).astype(np.float64)[order], markers
 
 
-def detect_camera(serial: str, images: Sequence[Image | None], board: Board, min_corners: int) -> CameraDetections:
+def detect_camera(serial: str, images: Sequence[Image | None], board: Board, min_corners: int,
+                  refine: bool = True) -> CameraDetections:
     """Detect the board in every given image of one camera (None marks a frame the camera did not record)."""
     detector = cv2.aruco.CharucoDetector(board.cv_board())
     size: tuple[int, int] | None = None
-    found, given, markers = [], 0, 0
+    found, given, markers, n_refined = [], 0, 0, 0
     for frame, image in enumerate(images):
         if image is None:
             continue
@@ -93,14 +103,18 @@ def detect_camera(serial: str, images: Sequence[Image | None], board: Board, min
         ids, corners, n_markers = detect_view(gray, detector)
         markers += n_markers
         if len(ids) >= min_corners:
+            if refine:
+                refined = refine_corners(linear_gray(image), board, ids, corners)
+                corners, n_refined = refined.corners_px, n_refined + int(refined.refined.sum())
             found.append(Detection(serial=serial, frame=frame, ids=ids, corners_px=corners))
     if size is None:
         raise CalibrationError(f"camera {serial}: no board images given")
     return CameraDetections(serial=serial, width=size[0], height=size[1], detections=tuple(found),
-                            images=given, markers_seen=markers)
+                            images=given, markers_seen=markers, corners_found=sum(len(d.ids) for d in found),
+                            corners_refined=n_refined)
 
 
 def detect_all(images: Mapping[str, Sequence[Image | None]], board: Board,
-               min_corners: int) -> dict[str, CameraDetections]:
+               min_corners: int, refine: bool = True) -> dict[str, CameraDetections]:
     """Detect the board in every camera's images: serial -> CameraDetections, in the mapping's order."""
-    return {serial: detect_camera(serial, frames, board, min_corners) for serial, frames in images.items()}
+    return {serial: detect_camera(serial, frames, board, min_corners, refine) for serial, frames in images.items()}

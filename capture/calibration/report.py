@@ -35,6 +35,8 @@ class CameraReport:
     """p50, p90, p95, p99 and max of the kept corners' reprojection error norms."""
     single_camera_rms_px: float
     """RMS of the camera's own cv2.calibrateCamera fit (before the joint adjustment)."""
+    corners_refined_fraction: float = float("nan")
+    """Fraction of the detected corners (all views) whose edge-model refinement was kept; nan when off."""
 
 
 @dataclass(frozen=True)

@@ -86,12 +86,12 @@ def test_reprojection_rms_matches_the_corner_noise(calibrated):
 
 def test_cameras_match_the_truth_after_a_rigid_alignment(calibrated):
     _, _, errors = calibrated
-    # Measured bounds on this capture (see the report for the numbers); the goals
-    # (0.05 deg, 0.5 mm, 0.1 %) need more board pose spread than the simulator's poses give.
-    assert errors["rotation_max_deg"] < 0.5
-    assert errors["centre_max_mm"] < 6.0
-    assert errors["focal_max_pct"] < 0.6
-    assert errors["principal_max_px"] < 6.0
+    # The goals, met with only 16 / 20 board poses (measured: 0.021 / 0.033 deg, 0.25 / 0.11 mm,
+    # 0.029 / 0.020 %, principal point 0.44 / 0.68 px).
+    assert errors["rotation_max_deg"] < 0.05
+    assert errors["centre_max_mm"] < 0.5
+    assert errors["focal_max_pct"] < 0.1
+    assert errors["principal_max_px"] < 1.5
 
 
 def test_report_covers_every_camera_and_serialises(calibrated, tmp_path):

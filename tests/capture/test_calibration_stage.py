@@ -57,7 +57,7 @@ def test_the_step_writes_cameras_report_and_pictures(root):
         assert 0.9 < np.linalg.norm(camera.centre) < 1.1
     stage_report = schema.read(layout.report("calibrate", "S1"), "stage-report")
     metrics = stage_report["metrics"]
-    assert metrics["cameras"] == 3 and 0.05 < metrics["reproj_rms_px"] < 0.3
+    assert metrics["cameras"] == 3 and 0.005 < metrics["reproj_rms_px"] < 0.05
     assert metrics["held_out_rms_px"] < 1.5 * metrics["reproj_rms_px"]
     assert sorted(stage_report["pictures"]) == sorted(layout.relative(picture_file(layout, "S1", name))
                                                        for name in ("residual_histograms", "camera_frustums"))
@@ -85,10 +85,10 @@ def test_eval_reports_every_metric_and_the_fit_matches_the_noise(rig, root):
              "pp_err_px_max")
     assert all(isinstance(m[name], float) and np.isfinite(m[name]) for name in names)
     assert abs(m["reproj_rms_px"] - m["corner_noise_px"]) < 0.10 * m["corner_noise_px"]
-    # Measured on this rig (see the issue): the principal point, and with it the rotation, is what the
-    # 640 x 440 images and the 24-corner board determine least well.
-    assert m["center_err_mm_max"] < 1.5 and m["focal_err_pct_max"] < 0.3
-    assert m["rot_err_deg_max"] < 0.3 and m["pp_err_px_max"] < 5.0
+    # The issue's goals. Measured on this rig: 0.022 deg, 0.039 mm, 0.0067 %, principal point 0.53 px (what
+    # the 640 x 440 images and the 24-corner board determine least well).
+    assert m["rot_err_deg_max"] < 0.05 and m["center_err_mm_max"] < 0.5 and m["focal_err_pct_max"] < 0.1
+    assert m["pp_err_px_max"] < 1.5
 
 
 def test_corner_noise_is_measured_against_the_true_corners(rig, root):
@@ -97,7 +97,7 @@ def test_corner_noise_is_measured_against_the_true_corners(rig, root):
     truth = BoardTruth.read(rig / "ground_truth" / "board.npz")
     errors = corner_errors_px(used, truth)
     assert len(errors) == len(used.serial) > 500
-    assert 0.03 < np.sqrt(np.mean(errors**2)) < 0.3
+    assert 0.005 < np.sqrt(np.mean(errors**2)) < 0.05
     shifted = UsedCornersFile(used.serial, used.frame, used.corner_id, used.detected_px + [0.3, 0.4],
                               used.residual_px)
     assert np.sqrt(np.mean(corner_errors_px(shifted, truth) ** 2)) > 0.4
