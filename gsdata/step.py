@@ -155,7 +155,14 @@ class RunContext:
     """The item's declared outputs (the report included)."""
     log: logging.Logger = field(default_factory=lambda: logging.getLogger("gsdata.step"))
     started: float = field(default_factory=time.time)
+    cores: int = 1
+    """CPU cores this item may use: the cores of the machine (or the Slurm task) shared among the items
+    that run at once. Steps with their own thread pools (torch) size them by it."""
     _report_written: bool = False
+
+    def threads(self, requested: int) -> int:
+        """Threads for this item's pools: ``requested`` when > 0, else (0 = auto) the item's :attr:`cores`."""
+        return requested if requested > 0 else self.cores
 
     def out(self, final: Path) -> Path:
         """The staging path to write `final` to: a declared output, or a path inside a declared

@@ -56,7 +56,7 @@ class ToyFrames(Step):
         staged.mkdir()
         (staged / "a.txt").write_text(f"{value}a")
         (staged / "b.txt").write_text(f"{value}b")
-        ctx.report(metrics={"value": value})
+        ctx.report(metrics={"value": value, "cores": ctx.cores})
 
 
 @dataclass(frozen=True)

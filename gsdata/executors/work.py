@@ -28,6 +28,8 @@ class WorkChunk:
     items: tuple[Item, ...]
     run_id: str
     plugins: tuple[str, ...] = ()
+    cores: int = 1
+    """CPU cores each item of the chunk may use (the machine's or task's share per item running at once)."""
 
 
 @dataclass(frozen=True)
@@ -57,17 +59,18 @@ def execute_chunk(chunk: WorkChunk) -> list[ItemResult]:
     step = _find_step(chunk)
     results = []
     for item in chunk.items:
-        results.append(run_item(layout, step, chunk.params, item, chunk.run_id))
+        results.append(run_item(layout, step, chunk.params, item, chunk.run_id, chunk.cores))
     return results
 
 
-def run_item(layout: Layout, step: Step, params: Any, item: Item, run_id: str) -> ItemResult:
+def run_item(layout: Layout, step: Step, params: Any, item: Item, run_id: str, cores: int = 1) -> ItemResult:
     staging = staging_dir(layout, run_id, step.name)
     staging.mkdir(parents=True, exist_ok=True)
     outputs = step.all_outputs(layout, item, params)
     start = time.time()
     ctx = RunContext(layout=layout, step=step, item=item, params=params, staging=staging, run_id=run_id,
-                     outputs=outputs, log=logging.getLogger(f"gsdata.step.{step.name}"), started=start)
+                     outputs=outputs, log=logging.getLogger(f"gsdata.step.{step.name}"), started=start,
+                     cores=max(1, cores))
     for o in outputs:
         atomic.remove_tree(ctx.out(o))
     try:

@@ -25,6 +25,28 @@ def test_local_pool_matches_inline(toy_root, inline_outputs):
     assert _run(toy_root, "-j", "2") == inline_outputs
 
 
+def _cores_by_item(layout) -> dict[str, int]:
+    import json
+
+    return {path.stem: json.loads(path.read_text())["metrics"]["cores"]
+            for path in (layout.root / "reports" / "toy-frames").glob("*.json")}
+
+
+def test_items_share_the_cores_of_the_machine(toy_root):
+    import os
+
+    available = len(os.sched_getaffinity(0))
+    rc, _, err = run_cli("run", "toy-frames", "--root", str(toy_root.root), "-j", "2")
+    assert rc == 0, err
+    shares = _cores_by_item(toy_root)
+    assert len(shares) == 8 and set(shares.values()) == {max(1, available // 2)}
+    # A lone item (here: the only one left to run) gets every core.
+    rc, _, err = run_cli("run", "toy-frames", "--root", str(toy_root.root), "-j", "2", "--force",
+                         "--subject", "S1", "--sequence", "SEQ1", "--camera", "cam0")
+    assert rc == 0, err
+    assert sorted(_cores_by_item(toy_root).values()) == sorted([available] + [max(1, available // 2)] * 7)
+
+
 def test_submitit_local_executor(toy_root, inline_outputs):
     assert _run(toy_root, "--executor", "submitit-local", "-j", "2") == inline_outputs
     logs = list((toy_root.state_dir / "logs").rglob("*_log.out"))

@@ -122,5 +122,6 @@ class TrackConfig:
     """Frames whose mean absolute colour error exceeds this are flagged."""
     sheet_frame: int | None = None
     """Frame drawn on the overlay contact sheet (default: the middle frame)."""
-    threads: int = runtime_field(1)
-    """torch threads per item (items of a step run in parallel over --jobs processes)."""
+    threads: int = runtime_field(0)
+    """torch threads per item; 0 = the item's share of the cores (all of them for a lone track-subject,
+    one each when --jobs items run at once on as many cores)."""

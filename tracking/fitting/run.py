@@ -57,15 +57,15 @@ def shape_frames(sequences: list[SequenceObservations], count: int) -> list[Fram
     return refs
 
 
-def _threads(config: TrackConfig) -> None:
+def _threads(n: int) -> None:
     import torch
 
-    torch.set_num_threads(max(1, config.threads))
+    torch.set_num_threads(max(1, n))
 
 
-def fit_subject(layout: Layout, s: str, config: TrackConfig, progress: Progress
+def fit_subject(layout: Layout, s: str, config: TrackConfig, progress: Progress, threads: int = 1
                 ) -> tuple[SubjectFit, dict, list[str]]:
-    _threads(config)
+    _threads(threads)
     model = read_model(layout.flame_model_dir)
     sequences = [sequence_observations(layout, s, q, config) for q in layout.sequences(s)]
     refs = shape_frames(sequences, config.shape_frames)
@@ -85,7 +85,7 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
 
     layout, config = ctx.layout, ctx.params
     s, q = ctx.item.subject, ctx.item.sequence
-    _threads(config)
+    _threads(ctx.threads(config.threads))
     model = read_model(layout.flame_model_dir)
     subject = SubjectFit.load(layout.subject_fit(s))
     if subject.flame_version != model.version:

@@ -96,7 +96,8 @@ class TrackSubject(Step):
     def run(self, ctx: RunContext) -> None:
         from tracking.fitting.run import fit_subject
 
-        fit, metrics, warnings = fit_subject(ctx.layout, ctx.item.subject, ctx.params, _progress(ctx))
+        fit, metrics, warnings = fit_subject(ctx.layout, ctx.item.subject, ctx.params, _progress(ctx),
+                                              ctx.threads(ctx.params.threads))
         fit.save(ctx.out(ctx.layout.subject_fit(ctx.item.subject)))
         ctx.report(metrics=metrics, warnings=warnings)
 

@@ -36,5 +36,5 @@ class MatteConfig:
     """Half-width of the trimap's unknown band, in pixels at 640 px image width (scaled with the width)."""
     temporal_blend: float = 0.5
     """Weight of the previous frame's alpha at boundary pixels whose colour did not change."""
-    threads: int = runtime_field(1)
-    """Threads of numba and OpenCV inside one item (items already run in parallel)."""
+    threads: int = runtime_field(0)
+    """OpenCV and numba threads per item; 0 = the item's share of the cores."""

@@ -64,7 +64,7 @@ class Matte(Step):
 
         layout, p = ctx.layout, ctx.params
         s, q, c = ctx.item.subject, ctx.item.sequence, ctx.item.camera
-        _limit_threads(p.threads)
+        _limit_threads(ctx.threads(p.threads))
         meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
         out_dir = ctx.out(layout.mattes_dir(s, q, c))
         out_dir.mkdir(parents=True, exist_ok=True)
