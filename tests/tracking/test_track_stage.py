@@ -103,3 +103,16 @@ def test_track_subject_names_the_missing_landmarks(layout: Layout, tmp_path: Pat
         target.write_bytes(path.read_bytes())
     with pytest.raises(ObservationError, match="landmarks_3d.npz: missing"):
         sequence_observations(copy, s, q, TrackConfig())
+
+
+def test_jaw_contour_weight_scales_only_the_contour_points(layout: Layout) -> None:
+    from tracking.fitting.config import TrackConfig
+    from tracking.fitting.run import JAW_CONTOUR, sequence_observations
+
+    s = layout.subjects()[0]
+    q = layout.sequences(s)[0]
+    full = sequence_observations(layout, s, q, TrackConfig())
+    half = sequence_observations(layout, s, q, TrackConfig(w_landmark_contour=0.5))
+    assert full.lmk2d_weight[:, :, :JAW_CONTOUR].sum() > 0
+    assert np.allclose(half.lmk2d_weight[:, :, :JAW_CONTOUR], 0.5 * full.lmk2d_weight[:, :, :JAW_CONTOUR])
+    assert np.array_equal(half.lmk2d_weight[:, :, JAW_CONTOUR:], full.lmk2d_weight[:, :, JAW_CONTOUR:])

@@ -84,6 +84,12 @@ class TrackConfig:
     w_landmark_photo: float = 0.1
     """Weight of the 2D landmark term once colour and silhouette take over: the detector's points are biased
     by a few pixels, the images are not."""
+    w_landmark_contour: float = 0.0
+    """Factor on the 2D weight of the 17 jaw-contour points (iBUG 0-16). The detector puts them on the
+    outline each camera sees, while the embedding holds them at fixed points of the mesh, so no one offset
+    per point can reconcile the views; the silhouette fits the outline instead. Measured on the CI rig
+    (SA1 + SA2): 1.0 gives 2.99 mm vertex error, 0.0 gives 2.44 mm (landmark reprojection 3.59 -> 3.02 px
+    against the true points, jaw 1.22 -> 1.10 deg)."""
     w_landmark_3d: float = 1.0
     """Weight of the 3D landmark term (triangulated points, in mm^2 / 10)."""
     landmark_offsets: bool = True
