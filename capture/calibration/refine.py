@@ -17,7 +17,7 @@ fit 0.010 px; on an analytic saddle it is exact to 1e-4 px without noise.
 
 Lines are taken as straight: across the bands (< one square, ~50 px here) the rig's lens distortion
 bends a grid line by well under 0.01 px. A fit that does not converge, leaves its start by more than
-``max_shift_px`` or finds no contrast keeps the detector's corner; the count is returned.
+``max_shift_px`` or finds no contrast keeps the detector's corner (Refined.refined says which).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import numpy as np
 from scipy.special import erf
 
 from capture.calibration.board import Board
+from capture.srgb import srgb_to_linear
 
 ITERATIONS = 15
 """Most Levenberg-Marquardt iterations per view; they stop once no corner moves by 1e-4 px."""
@@ -43,7 +44,8 @@ _SQRT_PI = math.sqrt(math.pi)
 
 @dataclass(frozen=True)
 class RefineSettings:
-    """The knobs of :func:`refine_corners` (CalibrationConfig carries the user-facing ones)."""
+    """The knobs of :func:`refine_corners`, with defaults measured on the synthetic rig (CalibrationConfig
+    only switches the refinement on or off)."""
 
     reach: float = 0.75
     """How far the bands reach along the grid lines, as a fraction of the distance to the next corner."""
@@ -70,9 +72,7 @@ def linear_gray(image: np.ndarray) -> np.ndarray:
     """(H,W) float32 linear luminance of 8-bit sRGB or linear float RGB / grey."""
     array = np.asarray(image)
     if array.dtype == np.uint8:
-        lut = np.arange(256, dtype=np.float64) / 255.0
-        lut = np.where(lut <= 0.04045, lut / 12.92, ((lut + 0.055) / 1.055) ** 2.4).astype(np.float32)
-        array = lut[array]
+        array = srgb_to_linear(np.arange(256) / 255.0).astype(np.float32)[array]
     else:
         array = np.clip(np.nan_to_num(array.astype(np.float32)), 0.0, 1.0)
     if array.ndim == 3 and array.shape[2] == 3:
@@ -81,7 +81,8 @@ def linear_gray(image: np.ndarray) -> np.ndarray:
 
 
 def _grid_frames(board: Board, ids: np.ndarray, corners_px: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Image directions (K,2,2) of the board's x and y axes per metre at each corner, from a homography."""
+    """Image directions (K,2) and (K,2) of the board's x and y axes, per metre, at each corner (the
+    Jacobian of the board-to-image homography fitted to the detected corners)."""
     points = board.corners()[ids, :2]
     H, _ = cv2.findHomography(points, corners_px, 0)
     if H is None or not np.all(np.isfinite(H)):
@@ -175,6 +176,7 @@ def _fit(gray: np.ndarray, start: np.ndarray, unit: np.ndarray, band: np.ndarray
     params[:, 6] = 1.0
     params[:, 4:6] = _linear_part(xy, values, weight, params)
     lam = np.full(k, _DAMPING)
+    converged = np.zeros(k, bool)
     cost = _cost(xy, values, weight, params)
     for _ in range(ITERATIONS):
         r, J = _residuals(xy, values, weight, params, jacobian=True)
@@ -192,7 +194,9 @@ def _fit(gray: np.ndarray, start: np.ndarray, unit: np.ndarray, band: np.ndarray
         better = np.isfinite(new_cost) & (new_cost < cost)
         params[better], cost[better] = trial[better], new_cost[better]
         lam = np.where(better, lam * 0.3, lam * 10.0)
-        if np.all(~better | (np.abs(step[:, :2]).max(axis=1) < _CONVERGED_PX)):
+        # A rejected step retries with more damping; a tiny one (taken or not) means the corner has settled.
+        converged |= np.abs(step[:, :2]).max(axis=1) < _CONVERGED_PX
+        if converged.all():
             break
     spread = np.where(mask, values, -np.inf).max(axis=1) - np.where(mask, values, np.inf).min(axis=1)
     ok = (np.all(np.isfinite(params), axis=1)
