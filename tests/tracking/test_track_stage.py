@@ -111,7 +111,7 @@ def test_jaw_contour_weight_scales_only_the_contour_points(layout: Layout) -> No
 
     s = layout.subjects()[0]
     q = layout.sequences(s)[0]
-    full = sequence_observations(layout, s, q, TrackConfig())
+    full = sequence_observations(layout, s, q, TrackConfig(w_landmark_contour=1.0))
     half = sequence_observations(layout, s, q, TrackConfig(w_landmark_contour=0.5))
     assert full.lmk2d_weight[:, :, :JAW_CONTOUR].sum() > 0
     assert np.allclose(half.lmk2d_weight[:, :, :JAW_CONTOUR], 0.5 * full.lmk2d_weight[:, :, :JAW_CONTOUR])
