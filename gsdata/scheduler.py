@@ -230,22 +230,14 @@ class Scheduler:
             return plan, []
         return plan, todo
 
-    def _item_cores(self, n_items: int) -> int:
-        """Cores per item: a Slurm task's own, or this machine's shared by the items that run at once."""
-        if self.opts.executor == "slurm":
-            return max(1, self.opts.executor_config.cpus_per_task)
-        available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        return max(1, available // max(1, min(self.opts.jobs, n_items)))
-
     def _chunks(self, plan: StepPlan, todo: list[PlannedItem]):
         jobs = max(1, self.opts.jobs)
         size = max(1, min(self.opts.executor_config.max_chunk, len(todo) // (jobs * 4) or 1))
-        cores = self._item_cores(len(todo))
         for i in range(0, len(todo), size):
             part = todo[i:i + size]
             chunk = WorkChunk(root=str(self.layout.root), step_name=plan.step.name, params=plan.params,
                               items=tuple(p.item for p in part), run_id=self.run_id,
-                              plugins=self.opts.plugins, cores=cores)
+                              plugins=self.opts.plugins)
             yield chunk, {p.label: p for p in part}
 
     def _failed_row(self, p: PlannedItem, plan: StepPlan, error: str, duration: float) -> RecordRow:

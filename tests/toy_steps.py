@@ -42,6 +42,7 @@ class ToyFrames(Step):
         if item.camera == p.fail_camera:
             raise ValueError(f"injected failure on camera {item.camera}")
         (src,) = self.inputs(ctx.layout, item, p)
+        started = time.time()
         value = int(src.read_text()) * p.gain
         value_file, parts = self.outputs(ctx.layout, item, p)
         with open(ctx.out(value_file), "w") as fh:
@@ -56,7 +57,7 @@ class ToyFrames(Step):
         staged.mkdir()
         (staged / "a.txt").write_text(f"{value}a")
         (staged / "b.txt").write_text(f"{value}b")
-        ctx.report(metrics={"value": value, "cores": ctx.cores})
+        ctx.report(metrics={"value": value, "cores": ctx.cores, "started": started, "ended": time.time()})
 
 
 @dataclass(frozen=True)

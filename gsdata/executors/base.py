@@ -1,10 +1,19 @@
-"""Executors: run WorkChunks and hand back results as they complete."""
+"""Executors: run WorkChunks and hand back results as they complete.
+
+Each executor also decides how many cores an item may use (WorkChunk.cores, RunContext.cores): the
+inline executor runs one item at a time on every core; the local pool starts a chunk only when one of
+its `jobs` workers is free and gives it the machine's cores shared by the items running at that moment
+(so items of different steps running side by side never ask for more threads than there are cores); a
+Slurm task has its own cpus_per_task.
+"""
 
 from __future__ import annotations
 
+import os
 import time
+from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
@@ -33,6 +42,11 @@ class ExecutorConfig:
     """Most tasks of one job array running at once."""
     poll_s: float = 1.0
     """Seconds between checks on submitted Slurm jobs."""
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 class Handle(Protocol):
@@ -91,7 +105,8 @@ class InlineExecutor(Executor):
     name = "inline"
 
     def submit(self, step_name: str, chunks: list[WorkChunk]) -> list[Handle]:
-        return [_Deferred(c) for c in chunks]
+        cores = available_cores()
+        return [_Deferred(replace(c, cores=cores)) for c in chunks]
 
     def wait_any(self, handles: list[Handle], timeout: float) -> list[Handle]:
         done = [h for h in handles if h.done()]
@@ -103,21 +118,82 @@ class InlineExecutor(Executor):
         return [first]
 
 
+class _PoolHandle:
+    """A chunk queued for the local pool; it gets a future when a worker is free for it."""
+
+    def __init__(self, chunk: WorkChunk):
+        self.chunk = chunk
+        self.future: Future | None = None
+        self.cancelled = False
+
+    def done(self) -> bool:
+        return self.future is not None and self.future.done()
+
+    def cancel(self) -> bool:
+        """Drop the chunk if it has not started (after a failure without --keep-going)."""
+        if self.future is None:
+            self.cancelled = True
+            return True
+        return self.future.cancel()
+
+    def result(self) -> list[ItemResult]:
+        if self.future is None:
+            raise RuntimeError(f"chunk of {self.chunk.step_name} was never started")
+        return self.future.result()
+
+
 class PoolExecutor(Executor):
-    """A local pool of `jobs` worker processes (spawned: no state leaks from the parent)."""
+    """A local pool of `jobs` worker processes (spawned: no state leaks from the parent).
+
+    Chunks wait here, not in the pool, until a worker is free, and are started when the scheduler waits:
+    the chunks started together and those still running share the cores, so every item knows its share
+    when it starts (a lone item gets them all).
+    """
 
     name = "local"
 
-    def __init__(self, jobs: int):
+    def __init__(self, jobs: int, cores: int | None = None):
         import multiprocessing  # on use: a no-op run needs no pool (multiprocessing costs 60 ms)
         from concurrent.futures import ProcessPoolExecutor
 
-        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        self.jobs = max(1, jobs)
+        self.cores = cores or available_cores()
+        self.pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"))
+        self.queue: deque[_PoolHandle] = deque()
+        self.running: list[_PoolHandle] = []
 
     def submit(self, step_name: str, chunks: list[WorkChunk]) -> list[Handle]:
-        return [self.pool.submit(execute_chunk, c) for c in chunks]
+        handles = [_PoolHandle(c) for c in chunks]
+        self.queue.extend(handles)
+        return handles
+
+    def _start(self) -> None:
+        """Start queued chunks on the free workers, each with its share of the cores."""
+        self.running = [h for h in self.running if not h.future.done()]  # type: ignore[union-attr]
+        batch: list[_PoolHandle] = []
+        while self.queue and len(self.running) + len(batch) < self.jobs:
+            handle = self.queue.popleft()
+            if not handle.cancelled:
+                batch.append(handle)
+        if not batch:
+            return
+        share = max(1, self.cores // (len(self.running) + len(batch)))
+        for handle in batch:
+            handle.future = self.pool.submit(execute_chunk, replace(handle.chunk, cores=share))
+            self.running.append(handle)
+
+    def wait_any(self, handles: list[Handle], timeout: float) -> list[Handle]:
+        self._start()
+        futures = [h.future for h in handles if isinstance(h, _PoolHandle) and h.future is not None]
+        if futures:
+            wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
+        done = [h for h in handles if h.done()]
+        if done:
+            self._start()
+        return done
 
     def shutdown(self) -> None:
+        self.queue.clear()
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -165,6 +241,11 @@ class SubmititExecutor(Executor):
             if self.config.slurm_partition:
                 params["slurm_partition"] = self.config.slurm_partition
         ex.update_parameters(**params)
+        if self._cluster == "slurm":
+            cores = max(1, self.config.cpus_per_task)
+        else:  # submitit's local executor starts every task of the batch at once
+            cores = max(1, available_cores() // max(1, min(self.jobs, len(chunks))))
+        chunks = [replace(c, cores=cores) for c in chunks]
         jobs = ex.map_array(execute_chunk, chunks)
         return [_JobHandle(j, c) for j, c in zip(jobs, chunks)]
 

@@ -29,7 +29,8 @@ class WorkChunk:
     run_id: str
     plugins: tuple[str, ...] = ()
     cores: int = 1
-    """CPU cores each item of the chunk may use (the machine's or task's share per item running at once)."""
+    """CPU cores each item of the chunk may use; the executor sets it when it starts the chunk (the machine's
+    cores shared by the items running then, or a Slurm task's own)."""
 
 
 @dataclass(frozen=True)

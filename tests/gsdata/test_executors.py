@@ -25,11 +25,15 @@ def test_local_pool_matches_inline(toy_root, inline_outputs):
     assert _run(toy_root, "-j", "2") == inline_outputs
 
 
-def _cores_by_item(layout) -> dict[str, int]:
+def _item_metrics(layout, step: str) -> dict[str, dict]:
     import json
 
-    return {path.stem: json.loads(path.read_text())["metrics"]["cores"]
-            for path in (layout.root / "reports" / "toy-frames").glob("*.json")}
+    return {path.stem: json.loads(path.read_text())["metrics"]
+            for path in layout.report(step, "x").parent.glob("*.json")}
+
+
+def _cores_by_item(layout) -> dict[str, int]:
+    return {label: m["cores"] for label, m in _item_metrics(layout, "toy-frames").items()}
 
 
 def test_items_share_the_cores_of_the_machine(toy_root):
@@ -45,6 +49,27 @@ def test_items_share_the_cores_of_the_machine(toy_root):
                          "--subject", "S1", "--sequence", "SEQ1", "--camera", "cam0")
     assert rc == 0, err
     assert sorted(_cores_by_item(toy_root).values()) == sorted([available] + [max(1, available // 2)] * 7)
+
+
+def test_items_of_different_steps_running_together_share_the_cores(toy_root, monkeypatch):
+    """toy-census and toy-frames do not depend on each other, so their items run side by side: at no moment
+    may the items running ask for more cores than the machine has (or than --jobs, where that is more)."""
+    import os
+
+    available = len(os.sched_getaffinity(0))
+    if available < 2:
+        pytest.skip("one core: every share is 1 whatever the executor does")
+    monkeypatch.setenv("GSDATA_PLUGINS", "toy_steps,toy_cores")
+    # one subject: toy-census has a single item, which a share by step would give every core
+    rc, _, err = run_cli("run", "toy-gather", "--root", str(toy_root.root), "-j", "2", "--subject", "S1",
+                         "--set", "toy-frames.sleep_s=0.2")
+    assert rc == 0, err
+    items = [*_item_metrics(toy_root, "toy-census").values(), *_item_metrics(toy_root, "toy-frames").values()]
+    assert len(items) == 1 + 4
+    for item in items:
+        t = item["started"]
+        asked = sum(other["cores"] for other in items if other["started"] <= t < other["ended"])
+        assert asked <= max(available, 2), f"{asked} cores asked at once on {available}: {items}"
 
 
 def test_submitit_local_executor(toy_root, inline_outputs):
