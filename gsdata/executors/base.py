@@ -10,6 +10,8 @@ Slurm task has its own cpus_per_task.
 from __future__ import annotations
 
 import os
+import signal
+import sys
 import time
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -118,6 +120,18 @@ class InlineExecutor(Executor):
         return [first]
 
 
+def _die_with_parent(parent: int) -> None:
+    """Pool worker initialiser: the worker is killed when the run that started it dies (Linux), so a
+    killed `gsdata run` leaves no worker computing for nobody; elsewhere it only checks the parent is alive."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the run died before the worker got here
+        os._exit(1)
+
+
 class _PoolHandle:
     """A chunk queued for the local pool; it gets a future when a worker is free for it."""
 
@@ -158,7 +172,8 @@ class PoolExecutor(Executor):
 
         self.jobs = max(1, jobs)
         self.cores = cores or available_cores()
-        self.pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"))
+        self.pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_die_with_parent, initargs=(os.getpid(),))
         self.queue: deque[_PoolHandle] = deque()
         self.running: list[_PoolHandle] = []
 

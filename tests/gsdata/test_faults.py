@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -61,6 +62,36 @@ def test_sigkill_mid_step_then_rerun_matches_uninterrupted(toy_root, tmp_path, j
     assert read_outputs(toy_root) == expected
     no_leftovers_in_tree(toy_root.root)
     assert not any((toy_root.staging_dir).iterdir()) if toy_root.staging_dir.exists() else True
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers die with the run through prctl (Linux)")
+def test_killing_the_runner_alone_takes_its_pool_workers_with_it(toy_root):
+    """SIGKILL to `gsdata run` only (not its process group, as a timeout or an OOM kill does): the worker
+    busy with an item must not go on computing for nobody."""
+    (toy_root.root / "gsdata.toml").write_text("[toy-frames]\nsleep_s = 60\n")
+    proc = start(toy_root.root, "-j", "2")
+    marker = toy_root.root / "started.marker"
+    wait_for(marker, proc)
+    worker = int(marker.read_text())
+    assert worker != proc.pid and _alive(worker)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    try:
+        assert not _alive(worker), "the pool worker outlived the killed run"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_sigkill_at_random_moments_never_leaves_a_false_fresh(tmp_path, monkeypatch):
