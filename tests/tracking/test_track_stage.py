@@ -107,7 +107,8 @@ def test_track_subject_names_the_missing_landmarks(layout: Layout, tmp_path: Pat
 
 def test_jaw_contour_weight_scales_only_the_contour_points(layout: Layout) -> None:
     from tracking.fitting.config import TrackConfig
-    from tracking.fitting.run import JAW_CONTOUR, sequence_observations
+    from tracking.fitting.observations import JAW_CONTOUR
+    from tracking.fitting.run import sequence_observations
 
     s = layout.subjects()[0]
     q = layout.sequences(s)[0]

@@ -15,6 +15,9 @@ from tracking.fitting.views import FitView
 from tracking.landmarks.records import CameraLandmarks, SequenceLandmarks
 
 
+JAW_CONTOUR = 17
+"""iBUG points 0-16: the jaw's outline, which each view sees at a different place on the face."""
+
 CACHE_ITEMS = 512
 """Decoded images and mattes kept per sequence (a global refinement revisits every frame each epoch)."""
 
@@ -38,7 +41,8 @@ class SequenceObservations:
     lmk2d: np.ndarray
     """(C, T, 68, 2) float32 full-resolution distorted pixels of each view's own landmark fit (NaN: none)."""
     lmk2d_weight: np.ndarray
-    """(C, T, 68) float32: detector confidence where the triangulation kept the view as an inlier, else 0."""
+    """(C, T, 68) float32: detector confidence where the triangulation kept the view as an inlier, else 0
+    (the jaw contour's scaled by load_observations' contour_weight)."""
     lmk3d: np.ndarray
     """(T, 68, 3) float32 triangulated, smoothed world points (NaN: untriangulated)."""
     valid: np.ndarray
@@ -118,8 +122,12 @@ class _DatasetReaders:
 
 
 def load_observations(layout: Layout, subject: str, sequence: str, views: Sequence[FitView],
-                      valid: dict[str, Sequence[bool]], n_frames: int) -> SequenceObservations:
-    """Read a sequence's landmark files for ``views``; images and mattes are read when asked for."""
+                      valid: dict[str, Sequence[bool]], n_frames: int,
+                      contour_weight: float = 1.0) -> SequenceObservations:
+    """Read a sequence's landmark files for ``views``; images and mattes are read when asked for.
+
+    A 2D point's weight is its detector confidence where the triangulation kept the view as an inlier
+    (0 elsewhere), times ``contour_weight`` for the jaw-contour points (JAW_CONTOUR)."""
     path3d = layout.landmarks_3d(subject, sequence)
     if not path3d.is_file():
         raise ObservationError(f"{path3d}: missing; run `gsdata landmarks` first")
@@ -139,6 +147,7 @@ def load_observations(layout: Layout, subject: str, sequence: str, views: Sequen
         fitted = np.isfinite(record.points).all(axis=2)
         lmk2d[i] = np.where(fitted[..., None], record.points, np.nan)
         weight[i] = np.where(fitted & seq.inliers[:, :, j], record.confidence, 0.0)
+    weight[:, :, :JAW_CONTOUR] *= contour_weight
     readers = _DatasetReaders(layout, subject, sequence, views)
     return SequenceObservations(subject=subject, sequence=sequence, views=tuple(views), n_frames=n_frames,
                                 lmk2d=lmk2d, lmk2d_weight=weight, lmk3d=seq.points.astype(np.float32), valid=mask,

@@ -24,10 +24,6 @@ MIN_VIEWS = 2
 """Views with a valid frame a frame needs to be a shape frame."""
 
 
-JAW_CONTOUR = 17
-"""iBUG points 0-16: the jaw's outline, which each view sees at a different place on the face."""
-
-
 def sequence_observations(layout: Layout, s: str, q: str, config: TrackConfig) -> SequenceObservations:
     from capture.calibration.exports import read_cameras_json
     from tracking.landmarks.stage import sequence_cameras
@@ -38,9 +34,7 @@ def sequence_observations(layout: Layout, s: str, q: str, config: TrackConfig) -
     cameras = cameras_in_order(read_cameras_json(layout.cameras_file(s)), serials, str(layout.cameras_file(s)))
     views = make_views(list(zip(serials, cameras, strict=True)), config.downscale)
     valid = {c: meta["frames"][c]["valid"] for c in serials if c in meta["frames"]}
-    obs = load_observations(layout, s, q, views, valid, int(meta["n_frames"]))
-    obs.lmk2d_weight[:, :, :JAW_CONTOUR] *= config.w_landmark_contour
-    return obs
+    return load_observations(layout, s, q, views, valid, int(meta["n_frames"]), config.w_landmark_contour)
 
 
 def shape_frames(sequences: list[SequenceObservations], count: int) -> list[FrameRef]:
