@@ -24,9 +24,11 @@ def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int): 
         import cv2
         import numpy as np
         path = layout.image(s, q, camera, k, downscale)
+        if not path.is_file():  # a dropped frame: ingest wrote none (and OpenCV would warn on stderr)
+            raise FrameUnavailable(f"{path}: missing")
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
-            raise FrameUnavailable(f"{path}: missing or unreadable")
+            raise FrameUnavailable(f"{path}: unreadable")
         return np.ascontiguousarray(image[..., ::-1])
     return load
 
@@ -149,8 +151,10 @@ def _sheet(layout: Layout, s: str, q: str, serials: list[str], landmarks, frame:
 
     tiles = []
     for i, c in enumerate(serials):
-        image = cv2.imread(str(layout.image(s, q, c, frame)), cv2.IMREAD_COLOR)
-        matte = cv2.imread(str(layout.matte(s, q, c, frame)), cv2.IMREAD_UNCHANGED)
+        image_path, matte_path = layout.image(s, q, c, frame), layout.matte(s, q, c, frame)
+        # a camera that dropped this frame has neither file: draw a blank tile without OpenCV's stderr warning
+        image = cv2.imread(str(image_path), cv2.IMREAD_COLOR) if image_path.is_file() else None
+        matte = cv2.imread(str(matte_path), cv2.IMREAD_UNCHANGED) if matte_path.is_file() else None
         if image is None:
             size = schema.read(layout.sequence_meta(s, q), "sequence-meta").get("image_size", {"width": 640, "height": 440})
             image = np.zeros((size["height"], size["width"], 3), np.uint8)
