@@ -53,7 +53,66 @@ def read_raw_bytes(data: bytes, path: Path) -> RawFrame:
     raise RawFormatError(f"{path}: unknown raw frame suffix {Path(path).suffix!r}, expected .dng or .raw")
 
 
+_TIFF_TYPES = {1: 1, 3: 2, 4: 4, 16: 8}
+"""Byte size of the TIFF field types an image-data extent can use (BYTE, SHORT, LONG, LONG8)."""
+_EXTENTS = ((273, 279), (324, 325))
+"""(offsets tag, byte counts tag): StripOffsets/StripByteCounts and TileOffsets/TileByteCounts."""
+_SUB_IFDS = 330
+
+
+def _dng_extent_problem(data: bytes) -> str | None:
+    """Walk the DNG's TIFF structure (every IFD, SubIFDs included) and say what is cut short, or None.
+
+    LibRaw reads a truncated file until it runs out and prints "Unexpected end of file" on stderr; this
+    finds the same damage first and names it.
+    """
+    if len(data) < 8 or data[:4] not in (b"II*\0", b"MM\0*"):
+        return f"not a TIFF/DNG file (header {data[:4]!r}, {len(data)} bytes)"
+    order = "<" if data[:2] == b"II" else ">"
+
+    def unpack(fmt: str, offset: int) -> tuple:
+        size = struct.calcsize(order + fmt)
+        if offset < 0 or offset + size > len(data):
+            raise EOFError(offset + size)
+        return struct.unpack_from(order + fmt, data, offset)
+
+    def values(kind: int, count: int, inline: int) -> list[int]:
+        width = _TIFF_TYPES[kind]
+        offset = inline if width * count <= 4 else unpack("I", inline)[0]
+        fmt = {1: "B", 2: "H", 4: "I", 8: "Q"}[width]
+        return list(unpack(f"{count}{fmt}", offset))
+
+    todo, seen = [unpack("I", 4)[0]], set()
+    try:
+        while todo:
+            ifd = todo.pop()
+            if ifd == 0 or ifd in seen:
+                continue
+            seen.add(ifd)
+            (n,) = unpack("H", ifd)
+            tags = {}
+            for k in range(n):
+                tag, kind, count = unpack("HHI", ifd + 2 + 12 * k)
+                if kind in _TIFF_TYPES:
+                    tags[tag] = (kind, count, ifd + 2 + 12 * k + 8)
+            for offsets_tag, counts_tag in _EXTENTS:
+                if offsets_tag in tags and counts_tag in tags:
+                    for start, length in zip(values(*tags[offsets_tag]), values(*tags[counts_tag])):
+                        if start + length > len(data):
+                            return (f"truncated: image data at bytes {start}-{start + length} of IFD at {ifd}, "
+                                    f"but the file has {len(data)} bytes")
+            if _SUB_IFDS in tags:
+                todo.extend(values(*tags[_SUB_IFDS]))
+            todo.append(unpack("I", ifd + 2 + 12 * n)[0])
+    except EOFError as end:
+        return f"truncated: its TIFF structure needs byte {end.args[0]}, but the file has {len(data)} bytes"
+    return None
+
+
 def _read_dng(data: bytes, path: Path) -> RawFrame:
+    problem = _dng_extent_problem(data)
+    if problem is not None:
+        raise RawFormatError(f"{path}: not a readable DNG: {problem}")
     try:
         with rawpy.imread(io.BytesIO(data)) as raw:
             bayer = raw.raw_image_visible.copy()

@@ -56,6 +56,24 @@ def test_truncated_files_raise_naming_the_file(tmp_path, bayer, suffix):
         read_raw(path)
 
 
+def test_a_truncated_dng_is_named_before_libraw_reads_it(tmp_path, bayer, capfd):
+    """The DNG's TIFF structure is walked first: the error says which bytes are missing, and LibRaw never
+    gets to print its own "Unexpected end of file" on stderr."""
+    path = tmp_path / "cut.dng"
+    write_dng(path, bayer)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(RawFormatError, match=rf"cut\.dng: .*truncated: image data .* file has {len(data) // 2} bytes"):
+        read_raw(path)
+    path.write_bytes(data[:20])
+    with pytest.raises(RawFormatError, match="truncated: its TIFF structure needs byte"):
+        read_raw(path)
+    path.write_bytes(b"JUNK" + data[4:])
+    with pytest.raises(RawFormatError, match="not a TIFF/DNG file"):
+        read_raw(path)
+    assert capfd.readouterr().err == ""
+
+
 def test_bad_inputs_are_refused(tmp_path, bayer):
     with pytest.raises(RawFormatError, match="12 bits"):
         write_raw(tmp_path / "a.raw", np.full((4, 4), 5000, np.uint16))
