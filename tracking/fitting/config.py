@@ -31,8 +31,8 @@ class TrackConfig:
     """Camera of the GaussianAvatars val split, held out of its train split (default: the most frontal one)."""
     shape_frames: int = 8
     """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed). On the CI
-    rig (with the silhouette weights below) 8 frames track SA1 to 2.8 mm against 3.6 mm with 4; the subject
-    stage's time grows in proportion."""
+    rig (with the silhouette weights below, before lr_shape_photo) 8 frames tracked SA1 to 2.8 mm against 3.6 mm
+    with 4; the subject stage's time grows in proportion."""
     rigid_steps: int = 100
     """Steps of the rigid stage (rotation + translation from the 3D landmarks)."""
     landmark_steps: int = 200
@@ -40,8 +40,12 @@ class TrackConfig:
     silhouette_steps: int = 40
     """Steps of each silhouette-only round on the shape frames (before colour: the mattes are unbiased where
     the detector's landmarks are not)."""
-    silhouette_sigmas_px: tuple[float, ...] = (3.0, 1.5)
-    """Soft-silhouette widths of the silhouette rounds, coarse to fine (pyramid-image pixels)."""
+    silhouette_sigmas_px: tuple[float, ...] = (3.0,)
+    """Soft-silhouette widths of the silhouette rounds, coarse to fine (pyramid-image pixels). One coarse round:
+    it takes the rigid pose out of the landmarks' depth bias (CI rig shape frames: 3.04 -> 2.35 mm); a finer
+    one (1.5) fits the outline of the still-wrong landmark-stage shape by turning the head 1.8 deg in yaw and
+    moving it 2.3 mm sideways (3.91 mm), an offset the colour rounds then only partly undo (2.45 mm at their
+    end against 1.29 mm without the fine round)."""
     sigma_px: float = 0.7
     """Soft-silhouette width of the colour and tracking stages (pyramid-image pixels)."""
     texture_steps: int = 20
@@ -75,6 +79,12 @@ class TrackConfig:
     """Adam learning rate of expression coefficients."""
     lr_shape: float = 1e-2
     """Adam learning rate of shape coefficients."""
+    lr_shape_photo: float = 8e-2
+    """Adam learning rate of shape coefficients in the subject's colour rounds. The images, not the detector's
+    biased points, fix shape there, and at lr_shape the coefficients move too little in the rounds' steps
+    (CI rig shape frames after 3 rounds: 1e-2 -> 1.29 mm vertex error, 1.22 mm neutral-shape error after
+    alignment; 4e-2 -> 0.90 / 0.82; 8e-2 -> 0.84 / 0.69). The landmark stage keeps lr_shape: its shape is only
+    the colour rounds' start (lr_shape 3e-2 in both stages: 1.07 / 0.93)."""
     lr_texture: float = 2e-2
     """Adam learning rate of the per-vertex albedo and the SH lighting."""
     lr_final_scale: float = 0.05

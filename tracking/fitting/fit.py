@@ -187,7 +187,7 @@ class Fitter:
                                               refs, (albedo, sh), images=True, photo=True, use_3d=False)[0])
             # the albedo is held while the geometry moves: free, it would absorb the misalignment the
             # geometry should remove; the next round re-samples it at the improved geometry
-            self._optimise(f"colour {round_ + 1}", [*self._groups(params, shape, c.photo_lr_scale),
+            self._optimise(f"colour {round_ + 1}", [*self._groups(params, shape, c.photo_lr_scale, c.lr_shape_photo),
                                                     {"params": [sh], "lr": c.lr_texture * c.photo_lr_scale},
                                                     *offset_groups],
                            c.photo_steps, None,
@@ -199,13 +199,14 @@ class Fitter:
                          landmark_offsets=self.landmark_offsets.numpy().copy())
         return fit, params.numpy()
 
-    def _groups(self, params: FrameParams, shape: torch.Tensor | None, scale: float = 1.0) -> list[dict]:
+    def _groups(self, params: FrameParams, shape: torch.Tensor | None, scale: float = 1.0,
+                shape_lr: float | None = None) -> list[dict]:
         c = self.config
         groups = [{"params": [getattr(params, k) for k in ROTATION_KEYS], "lr": c.lr_pose * scale},
                   {"params": [params.translation], "lr": c.lr_translation * scale},
                   {"params": [params.expr], "lr": c.lr_expr * scale}]
         if shape is not None:
-            groups.append({"params": [shape], "lr": c.lr_shape})
+            groups.append({"params": [shape], "lr": c.lr_shape if shape_lr is None else shape_lr})
         return groups
 
     def _rigid_groups(self, params: FrameParams) -> list[dict]:
