@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from gsdata.registry import STAGES, load_stage
 
 
+@pytest.mark.timeout(1800)  # the session's demo fixture is set up here: ~700 s of the whole chain on 2 cores
 def test_demo_runs_the_whole_chain_and_reports(demo_run):
     out = demo_run
     report = json.loads((out / "report.json").read_text())

@@ -42,13 +42,19 @@ def test_items_share_the_cores_of_the_machine(toy_root):
     available = len(os.sched_getaffinity(0))
     rc, _, err = run_cli("run", "toy-frames", "--root", str(toy_root.root), "-j", "2")
     assert rc == 0, err
-    shares = _cores_by_item(toy_root)
-    assert len(shares) == 8 and set(shares.values()) == {max(1, available // 2)}
+    items = _item_metrics(toy_root, "toy-frames")
+    assert len(items) == 8
+    # two workers: an item started beside another gets half the cores, one started alone (the last, or one
+    # whose partner had already finished) all of them; never more than the machine has at once
+    assert {m["cores"] for m in items.values()} <= {max(1, available // 2), available}, items
+    _assert_never_oversubscribed(list(items.values()), available, jobs=2)
     # A lone item (here: the only one left to run) gets every core.
     rc, _, err = run_cli("run", "toy-frames", "--root", str(toy_root.root), "-j", "2", "--force",
                          "--subject", "S1", "--sequence", "SEQ1", "--camera", "cam0")
     assert rc == 0, err
-    assert sorted(_cores_by_item(toy_root).values()) == sorted([available] + [max(1, available // 2)] * 7)
+    after = _cores_by_item(toy_root)
+    assert after.pop("S1__SEQ1__cam0") == available
+    assert after == {label: m["cores"] for label, m in items.items() if label != "S1__SEQ1__cam0"}
 
 
 def test_items_of_different_steps_running_together_share_the_cores(toy_root, monkeypatch):
@@ -66,10 +72,16 @@ def test_items_of_different_steps_running_together_share_the_cores(toy_root, mon
     assert rc == 0, err
     items = [*_item_metrics(toy_root, "toy-census").values(), *_item_metrics(toy_root, "toy-frames").values()]
     assert len(items) == 1 + 4
+    _assert_never_oversubscribed(items, available, jobs=2)
+
+
+def _assert_never_oversubscribed(items: list[dict], available: int, jobs: int) -> None:
+    """At no item's start do the items running ask for more cores than the machine has (or than --jobs,
+    where that is more: every item gets at least one)."""
     for item in items:
         t = item["started"]
         asked = sum(other["cores"] for other in items if other["started"] <= t < other["ended"])
-        assert asked <= max(available, 2), f"{asked} cores asked at once on {available}: {items}"
+        assert asked <= max(available, jobs), f"{asked} cores asked at once on {available}: {items}"
 
 
 def test_submitit_local_executor(toy_root, inline_outputs):

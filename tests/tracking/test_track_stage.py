@@ -21,6 +21,9 @@ GA_FRAME_KEYS = {"file_path", "fg_mask_path", "flame_param_path", "transform_mat
 GA_PARAM_SHAPES = {"translation": (1, 3), "rotation": (1, 3), "neck_pose": (1, 3), "jaw_pose": (1, 3),
                    "eyes_pose": (1, 6)}
 
+pytestmark = pytest.mark.timeout(1800)
+"""Run alone, this module's first test sets up the session's demo fixture (~700 s on 2 cores)."""
+
 
 def _fits(shape: tuple[int, ...], expected: tuple[int | None, ...]) -> bool:
     return len(shape) == len(expected) and all(e is None or e == s for s, e in zip(shape, expected))
