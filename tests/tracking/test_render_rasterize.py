@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from tracking.render import RenderInputError, covered_pixels, rasterize
-from tracking.render.rasterize import barycentrics
+from tracking.render import zbuffer
+from tracking.render.rasterize import barycentrics, visible_faces
 from tracking.render.reference import rasterize_reference
 
 EYE = torch.eye(3, dtype=torch.float64)
@@ -224,10 +225,43 @@ def test_fast_rasterizer_matches_reference(cull, pixel_center):
 def test_result_does_not_depend_on_chunk_size():
     gen = torch.Generator().manual_seed(5)
     verts, faces = random_soup(60, gen)
-    whole = rasterize(verts, faces, EYE, 50, 50)
-    chunked = rasterize(verts, faces, EYE, 50, 50, chunk_pixels=37)
-    assert torch.equal(whole.face_id, chunked.face_id)
-    assert torch.equal(whole.bary, chunked.bary)
+    whole = visible_faces("test", verts, faces, EYE, 50, 50, 0.01, False, 0.5, compiled=False)
+    chunked = visible_faces("test", verts, faces, EYE, 50, 50, 0.01, False, 0.5, chunk_pixels=37, compiled=False)
+    assert whole[0].numel() > 500
+    assert torch.equal(whole[0], chunked[0]) and torch.equal(whole[1], chunked[1])
+
+
+def _awkward_mesh(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """A soup plus a grid whose vertices sit on pixel centres and half-subpixel ties (snapping rounds
+    half to even), shared edges, a face across the near plane and one beyond the guard band."""
+    soup, soup_faces = random_soup(50, gen)
+    grid = torch.stack(torch.meshgrid(torch.arange(7.0), torch.arange(6.0), indexing="ij"), -1).reshape(-1, 2)
+    grid = grid.to(torch.float64) * 6.0 + 3.5
+    grid[::3] += 0.5 / 256  # exactly half a subpixel: a rounding tie
+    ij = torch.arange(42).reshape(7, 6)
+    quads = torch.stack([ij[:-1, :-1], ij[1:, :-1], ij[1:, 1:], ij[:-1, 1:]], -1).reshape(-1, 4)
+    grid_faces = torch.cat([quads[:, [0, 1, 2]], quads[:, [0, 3, 2]]])  # both windings
+    z = torch.full((42,), 1.5, dtype=torch.float64)
+    z[5] = 0.004  # behind the near plane
+    far = on_screen(torch.tensor([[3e6, 1.0], [3e6, 9.0], [3e6 + 5, 4.0]], dtype=torch.float64))
+    verts = torch.cat([soup, on_screen(grid, z), far])
+    faces = torch.cat([soup_faces, grid_faces + soup.shape[0], torch.tensor([[0, 1, 2]]) + soup.shape[0] + 42])
+    return verts, faces
+
+
+@pytest.mark.skipif(not zbuffer.available(), reason="numba is not installed")
+@pytest.mark.parametrize("dtype, cull, pixel_center", [(torch.float64, False, 0.5), (torch.float32, True, 0.5),
+                                                       (torch.float32, False, 0.0)])
+def test_compiled_visibility_matches_the_tensor_code(dtype, cull, pixel_center):
+    gen = torch.Generator().manual_seed(11)
+    verts, faces = _awkward_mesh(gen)
+    verts = verts.to(dtype)
+    K = torch.tensor([[1.0, 0, 0.25], [0, 1.0, -0.5], [0, 0, 1]], dtype=torch.float64)
+    args = ("test", verts, faces, K, 48, 56, 0.01, cull, pixel_center)
+    tensor_pixel, tensor_face = visible_faces(*args, compiled=False)
+    pixel, face = visible_faces(*args, compiled=True)
+    assert tensor_pixel.numel() > 500
+    assert torch.equal(pixel, tensor_pixel) and torch.equal(face, tensor_face)
 
 
 def test_faces_crossing_the_near_plane_are_dropped():

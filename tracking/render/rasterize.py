@@ -41,6 +41,7 @@ from functools import cached_property
 
 import torch
 
+from tracking.render import zbuffer
 from tracking.render.checks import RenderInputError, require_positive_int, require_shape
 from tracking.render.gather import take
 
@@ -330,6 +331,16 @@ def _coverage_chunks(spans: _RowSpans, chunk_pixels: int) -> Iterator[Coverage]:
         r0 = r1
 
 
+def _check_inputs(where: str, verts_cam: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, height: int,
+                  width: int, near: float) -> None:
+    check_mesh(where, verts_cam, faces)
+    check_intrinsics(where, K)
+    require_positive_int(where, "height", height)
+    require_positive_int(where, "width", width)
+    if not near > 0:
+        raise RenderInputError(f"{where}: near must be > 0, got {near!r}")
+
+
 def _spans_for(
     where: str,
     verts_cam: torch.Tensor,
@@ -341,12 +352,7 @@ def _spans_for(
     cull_backfaces: bool,
     pixel_center: float,
 ) -> _RowSpans:
-    check_mesh(where, verts_cam, faces)
-    check_intrinsics(where, K)
-    require_positive_int(where, "height", height)
-    require_positive_int(where, "width", width)
-    if not near > 0:
-        raise RenderInputError(f"{where}: near must be > 0, got {near!r}")
+    _check_inputs(where, verts_cam, faces, K, height, width, near)
     with torch.no_grad():
         verts = verts_cam.detach()
         xy = to_raster(verts.to(torch.float64), K.detach().to(torch.float64), pixel_center)
@@ -402,14 +408,27 @@ def visible_faces(
     cull_backfaces: bool,
     pixel_center: float,
     chunk_pixels: int = DEFAULT_CHUNK_PIXELS,
+    compiled: bool | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The rasterizer without its barycentrics: covered pixels (M,) ascending and their nearest face (M,).
 
-    Arguments as in :func:`rasterize`; `where` names the caller in error messages.
+    Arguments as in :func:`rasterize`; `where` names the caller in error messages. compiled: use the
+    numba search of tracking/render/zbuffer.py (identical results, several times faster); None = when
+    numba is installed, False = this module's tensor code (the reference).
     """
     require_positive_int(where, "chunk_pixels", chunk_pixels)
-    spans = _spans_for(where, verts_cam, faces, K, height, width, near, cull_backfaces, pixel_center)
-    return _nearest_face(spans, height, width, chunk_pixels)
+    if compiled is None:
+        compiled = zbuffer.available()
+    if not compiled:
+        spans = _spans_for(where, verts_cam, faces, K, height, width, near, cull_backfaces, pixel_center)
+        return _nearest_face(spans, height, width, chunk_pixels)
+    _check_inputs(where, verts_cam, faces, K, height, width, near)
+    with torch.no_grad():
+        verts = verts_cam.detach().to(torch.float64)
+        xy = to_raster(verts, K.detach().to(torch.float64), pixel_center)
+        pixel, face = zbuffer.nearest_face(xy.numpy(), verts.numpy(), faces.numpy(), height, width, near,
+                                           cull_backfaces)
+    return torch.from_numpy(pixel), torch.from_numpy(face)
 
 
 def perspective_planes(
