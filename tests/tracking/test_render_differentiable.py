@@ -17,6 +17,7 @@ from tracking.render import (
     rasterize,
     render,
 )
+from tracking.render import nearest_edge, zbuffer
 
 SIGMA, BAND = 0.7, 3.0
 NVDIFFRAST_MISSING = nvdiffrast_missing()
@@ -224,6 +225,33 @@ def test_no_grey_seam_inside_the_head_where_the_jaw_meets_the_neck(head_mesh):
     reach = math.ceil(BAND) + 1
     far = ~(pixels_within(out.mask, reach) & pixels_within(~out.mask, reach))
     assert torch.equal(out.alpha[far], out.mask[far].to(out.alpha.dtype))
+
+
+@pytest.mark.skipif(not nearest_edge.available() or not zbuffer.available(), reason="numba is not installed")
+@pytest.mark.parametrize("turn_deg", [0.0, 35.0, 80.0])
+def test_compiled_searches_give_the_tensor_codes_alpha_and_gradients(head_mesh, monkeypatch, turn_deg):
+    """The head turned until the jaw, an ear and the neck make contours over the surface behind them, at a
+    sub-pixel offset: the numba searches (visibility, nearest edge) change neither alpha nor its gradient."""
+    verts, faces = head_mesh
+    a = math.radians(turn_deg)
+    centre = torch.tensor([0.0, 0.0, 0.6])
+    R = torch.tensor([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]])
+    turned = (verts - centre) @ R.T + centre + torch.tensor([0.0013, -0.0007, 0.0])
+    K = intrinsics(450.0, 320, 220, torch.float32)
+
+    def alpha_and_grad() -> tuple[torch.Tensor, torch.Tensor]:
+        v = turned.clone().requires_grad_(True)
+        out = render(v, faces, K, 220, 320, backend="torch")
+        (out.alpha * torch.linspace(0.0, 1.0, 320)).sum().backward()
+        return out.alpha.detach(), v.grad
+
+    fast = alpha_and_grad()
+    monkeypatch.setattr(nearest_edge, "available", lambda: False)
+    monkeypatch.setattr(zbuffer, "available", lambda: False)
+    reference = alpha_and_grad()
+    soft = (reference[0] > 0.02) & (reference[0] < 0.98)
+    assert int(soft.sum()) > 500
+    assert torch.equal(fast[0], reference[0]) and torch.equal(fast[1], reference[1])
 
 
 # ----------------------------------------------------------------------------- attributes, depth

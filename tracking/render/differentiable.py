@@ -57,6 +57,7 @@ from functools import lru_cache
 
 import torch
 
+from tracking.render import nearest_edge
 from tracking.render.checks import RenderInputError, require_positive_int, require_shape
 from tracking.render.gather import take
 from tracking.render.rasterize import GUARD_BAND_PX, Fragments, check_intrinsics, check_mesh, rasterize, to_raster
@@ -407,13 +408,15 @@ def _nearest_of(
 
 
 def _nearest_edges(
-    corners: torch.Tensor, normal: torch.Tensor, mask: torch.Tensor, crop: _Crop, reach: float
+    corners: torch.Tensor, normal: torch.Tensor, mask: torch.Tensor, crop: _Crop, reach: float,
+    compiled: bool | None = None,
 ) -> torch.Tensor:
     """Per crop pixel the index of the nearest silhouette edge within about `reach`, -1 if none.
 
     corners: (S, 3, 2) float64 raster coordinates from :func:`silhouette_edges`, no grad;
     normal: (S, 2) from :func:`open_normals`; mask: (H, W) bool hard coverage.
-    Returns (rows * cols,) int64.
+    Returns (rows * cols,) int64. compiled: the numba search of tracking/render/nearest_edge.py (the same
+    edges, several times faster); None = when numba is installed, False = the tensor code below.
 
     An uncovered pixel measures to every edge: the nearest point of the projected mesh lies on
     one. A covered pixel measures only to points that bound the coverage. An occluding contour
@@ -424,6 +427,11 @@ def _nearest_edges(
     the open side (:func:`_uncovered_past`; false along the part of a contour over the surface).
     """
     a, b = corners[:, 0], corners[:, 1]
+    if compiled if compiled is not None else nearest_edge.available():
+        found = nearest_edge.nearest_edges(a.numpy(), b.numpy(), normal.numpy(), mask.numpy(), crop.row0, crop.col0,
+                                           crop.rows, crop.cols, crop.covered.numpy(), reach, _TINY,
+                                           OPEN_SIDE_PX)
+        return torch.from_numpy(found)
     spans = _edge_spans(a, b, reach, crop)
 
     def uncovered(pairs: _Pairs, foot: torch.Tensor) -> torch.Tensor:
