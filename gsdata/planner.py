@@ -225,7 +225,7 @@ class Planner:
         if rec.key != key:
             if rec.code_version != step.version:
                 planned.reasons.append(f"code version {rec.code_version} -> {step.version}")
-            planned.reasons += _param_changes(rec.params, cached_params)
+            planned.reasons += _param_changes(step.key_params(rec.params), cached_params)
             old = rec.inputs
             for rel in sorted(set(old) | set(fps)):
                 if rel not in old:

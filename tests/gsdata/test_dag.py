@@ -68,6 +68,10 @@ def test_a_step_narrowing_its_key_params_ignores_the_other_fields(toy_root, caps
                         lambda self, params: {k: v for k, v in params.items() if k != "offset"}, raising=False)
     assert run(toy_root) == 0
     assert dry(toy_root, capsys, "--set", "toy-sum.offset=5")["toy-sum"] == []
+    # the state keeps every field; the reasons compare only those of the key (none reported as unset)
+    monkeypatch.setattr(toy_steps.ToySum, "version", "2")
+    assert dry(toy_root, capsys)["toy-sum"][0]["reasons"] == ["code version 1 -> 2"]
+    monkeypatch.setattr(toy_steps.ToySum, "version", "1")
     monkeypatch.setattr(toy_steps.ToySum, "key_params", lambda self, params: params)
     assert len(dry(toy_root, capsys, "--set", "toy-sum.offset=5")["toy-sum"]) == 2
 
