@@ -1,4 +1,5 @@
-"""Time tracking.render on a ~5k-vertex sphere: ms per frame for several supersampling factors.
+"""Time tracking.render on a ~5k-vertex sphere: ms per frame for several supersampling factors, and the
+numba visibility search against the tensor code it replaces (the baseline, timed in the same run).
 
 Usage: python -m benchmarks.bench_render [--frames N] [--threads T] [--size 640x440 ...] [--ss 1 2 3]
 (or main() from the `python -m benchmarks` runner). Writes one JSON object to stdout.
@@ -18,7 +19,8 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from tracking.render import Lambert, Texture, VertexColors, rasterize, render_rgba, supersample_intrinsics
+from tracking.render import Lambert, Texture, VertexColors, rasterize, render_rgba, supersample_intrinsics, zbuffer
+from tracking.render.rasterize import visible_faces
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,25 @@ def time_config(width: int, height: int, ss: int, material_name: str, frames: in
     )
 
 
+def time_visibility(width: int, height: int, frames: int) -> dict:
+    """Median ms of the visibility search (nearest face per pixel) compiled and as tensor code."""
+    verts, faces, _ = uv_sphere(59, 85)
+    focal = 0.8 * height / (2 * 0.1 / 0.5)
+    K = torch.tensor([[focal, 0.0, width / 2], [0.0, focal, height / 2], [0.0, 0.0, 1.0]])
+    poses = [verts * 0.1 @ rotation_y(0.05 * i).T + torch.tensor([0.0, 0.0, 0.5]) for i in range(frames + 1)]
+    out = {"width": width, "height": height}
+    for name, compiled in (("tensor", False), ("compiled", True)):
+        if compiled and not zbuffer.available():
+            return {**out, "compiled": "numba is not installed"}
+        visible_faces("bench", poses[0], faces, K, height, width, 0.01, False, 0.5, compiled=compiled)
+        out[f"ms_{name}_median"] = round(statistics.median(
+            elapsed_ms(lambda pose=pose: visible_faces("bench", pose, faces, K, height, width, 0.01, False, 0.5,
+                                                       compiled=compiled))
+            for pose in poses[1:]), 3)
+    out["compiled_speedup"] = round(out["ms_tensor_median"] / out["ms_compiled_median"], 2)
+    return out
+
+
 def main(
     frames: int = 20,
     threads: int = 2,
@@ -135,6 +156,7 @@ def main(
         "torch": torch.__version__,
         "machine": platform.processor() or platform.machine(),
         "timings": [asdict(t) for t in timings],
+        "visibility": [time_visibility(*map(int, size.split("x")), frames) for size in sizes],
     }
 
 
