@@ -134,6 +134,32 @@ def time_visibility(width: int, height: int, frames: int) -> dict:
     return out
 
 
+def time_differentiable_head(frames: int) -> dict:
+    """Median ms of one forward + backward pass of the differentiable renderer (soft alpha and vertex
+    colours) over the synthetic head at 640x440, the tracker's unit of work at full rig resolution."""
+    from capture.sim.head import build_head
+    from tracking.render import render
+
+    assets = build_head(0).assets
+    v = torch.tensor(assets.v_template, dtype=torch.float32)
+    verts = torch.stack([v[:, 0], -v[:, 1], 0.6 - v[:, 2]], 1)  # FLAME axes to a camera facing the head
+    faces = torch.tensor(assets.f, dtype=torch.int64)
+    K = torch.tensor([[900.0, 0.0, 319.5], [0.0, 900.0, 219.5], [0.0, 0.0, 1.0]])
+    colours = torch.rand(verts.shape[0], 3, generator=torch.Generator().manual_seed(0))
+
+    def once(pose: torch.Tensor) -> None:
+        x = pose.clone().requires_grad_(True)
+        out = render(x, faces, K, 440, 640, attributes=colours, backend="torch")
+        (out.alpha.sum() + out.attributes.sum()).backward()
+
+    poses = [(verts - torch.tensor([0.0, 0.0, 0.6])) @ rotation_y(0.02 * i).T + torch.tensor([0.0, 0.0, 0.6])
+             for i in range(frames + 1)]
+    once(poses[0])
+    times = [elapsed_ms(lambda pose=pose: once(pose)) for pose in poses[1:]]
+    return {"vertices": verts.shape[0], "faces": faces.shape[0], "ms_forward_backward_median":
+            round(statistics.median(times), 2), "ms_forward_backward_min": round(min(times), 2)}
+
+
 def main(
     frames: int = 20,
     threads: int = 2,
@@ -157,6 +183,7 @@ def main(
         "machine": platform.processor() or platform.machine(),
         "timings": [asdict(t) for t in timings],
         "visibility": [time_visibility(*map(int, size.split("x")), frames) for size in sizes],
+        "differentiable_head_640x440": time_differentiable_head(frames),
     }
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 import torch
@@ -290,20 +289,18 @@ def test_attribute_gradients_reach_vertices_and_attribute_values():
 # ----------------------------------------------------------------------------- speed
 
 
-def test_head_forward_backward_is_fast_at_640x440(head_mesh):
+def test_head_forward_backward_at_640x440_reaches_every_visible_vertex(head_mesh):
+    """The tracker's unit of work at full rig resolution (its speed is in `make bench`, bench_render)."""
     verts, faces = head_mesh
     K = intrinsics(900.0, 640, 440, torch.float32)
     colours = torch.rand(verts.shape[0], 3, generator=torch.Generator().manual_seed(0))
-    times = []
-    for _ in range(3):
-        x = verts.clone().requires_grad_(True)
-        start = time.perf_counter()
-        out = render(x, faces, K, 440, 640, attributes=colours, backend="torch")
-        (out.alpha.sum() + out.attributes.sum()).backward()
-        times.append(time.perf_counter() - start)
-    assert bool(x.grad.abs().sum() > 0)
-    # about 60 ms on one core; the bound leaves room for a shared, busy test machine
-    assert sorted(times)[1] < 0.5
+    x = verts.clone().requires_grad_(True)
+    out = render(x, faces, K, 440, 640, attributes=colours, backend="torch")
+    (out.alpha.sum() + out.attributes.sum()).backward()
+    assert bool(torch.isfinite(x.grad).all())
+    seen = torch.unique(faces[out.face[out.mask]])
+    moved = x.grad.abs().sum(1) > 0
+    assert bool(moved[seen].float().mean() > 0.99) and int(out.mask.sum()) > 20000
 
 
 # ----------------------------------------------------------------------------- inputs and backends
