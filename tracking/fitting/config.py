@@ -52,11 +52,15 @@ class TrackConfig:
     """Steps fitting only the per-vertex albedo and SH lighting, the geometry held (VHAP's "rgb texture")."""
     photo_steps: int = 80
     """Steps of the colour + silhouette stage on the shape frames (shape, texture, lighting, all per-frame)."""
-    photo_rounds: int = 3
+    photo_rounds: int = 5
     """Rounds of (albedo re-sampled at the current geometry, texture steps, colour steps): each round's albedo
-    is registered to a better geometry than the last."""
-    frame_steps: int = 20
-    """Steps per frame of sequential tracking, started from the previous frame."""
+    is registered to a better geometry than the last. CI rig shape frames, vertex error after rounds 3, 4, 5, 6:
+    0.84, 0.75, 0.71, 0.67 mm (neutral shape after alignment 0.69, 0.57, 0.50, 0.45); all three sequences
+    tracked 1.12 mm after 3 rounds, 0.97 mm after 5 (with frame_steps 20). Each round costs ~1/6 of the stage."""
+    frame_steps: int = 30
+    """Steps per frame of sequential tracking, started from the previous frame. The expression has to follow
+    speech in these steps: CI rig, first 40 frames of SA1, vertex error 0.97 mm at 20 steps, 0.80 at 30, 0.77
+    at 35, 0.80 at 50 (time per frame in proportion); a larger rate instead (frame_lr_scale 3.5) is worse."""
     global_epochs: int = 1
     """Epochs of the global temporal refinement over all frames of a sequence (0 turns it off)."""
     global_batch: int = 8
