@@ -131,12 +131,12 @@ def test_fitter_recovers_shape_pose_and_expression(head) -> None:  # noqa: ANN00
                                                      jaw_pose=np.zeros_like(seq.jaw_pose)))[:, face]
                              - true_v[:, face], axis=-1).mean() * 1000.0
     jaw_err = np.abs(seq.jaw_pose[:, 0] - rows["jaw_pose"][:, 0]).max()
-    # Measured: rigid start 3.5 mm, fit 2.2 mm, jaw within 0.04 rad. The goal (1 mm) is not reached
-    # yet; with the true shape and albedo given, sequential tracking alone reaches 0.3-0.9 mm here, so the
-    # subject stage (shape, albedo) is what limits. These bounds catch a fitter that stops improving.
-    assert err_mm < 3.0 and err_mm < 0.75 * rigid_mm, (err_mm, rigid_mm)
-    assert neutral > 1.3 * err_mm, (neutral, err_mm)  # expression and jaw were fitted, not left at rest
-    assert jaw_err < 0.05, (seq.jaw_pose[:, 0], rows["jaw_pose"][:, 0])
+    # Measured: rigid start 3.5 mm, fit 0.42 mm (2.2 mm with 3 colour rounds and 20 steps per frame), jaw
+    # within 0.01 rad, 2.6 mm with expression and jaw left at rest. The bounds catch a fitter that loses
+    # either the subject stage's gains or the per-frame tracking's.
+    assert err_mm < 1.0 and err_mm < 0.3 * rigid_mm, (err_mm, rigid_mm)
+    assert neutral > 3.0 * err_mm, (neutral, err_mm)  # expression and jaw were fitted, not left at rest
+    assert jaw_err < 0.03, (seq.jaw_pose[:, 0], rows["jaw_pose"][:, 0])
     assert seq.flame_version == "synthetic" and seq.frames.tolist() == [0, 1, 2, 3]
 
 
