@@ -14,11 +14,11 @@ import math
 
 import numpy as np
 
-from tracking.render.zbuffer import numba
+from tracking.render import jit
 
 def available() -> bool:
     """Whether the compiled search can run here (numba importable)."""
-    return numba is not None
+    return jit.available()
 
 
 def _search(a: np.ndarray, b: np.ndarray, normal: np.ndarray, mask: np.ndarray, row0: int, col0: int, rows: int,
@@ -94,9 +94,9 @@ def _nearest_edges(a: np.ndarray, b: np.ndarray, normal: np.ndarray, mask: np.nd
     return outside
 
 
-if numba is not None:
-    _search = numba.njit(cache=True, nogil=True)(_search)
-    _compiled = numba.njit(cache=True, nogil=True)(_nearest_edges)
+if jit.numba is not None:
+    _search = jit.numba.njit(cache=True, nogil=True)(_search)
+    _compiled = jit.numba.njit(cache=True, nogil=True)(_nearest_edges)
 else:  # pragma: no cover
     _compiled = None
 

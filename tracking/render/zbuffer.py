@@ -13,10 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba comes with pymatting; without it the torch path runs
-    numba = None
+from tracking.render import jit
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS
@@ -26,7 +23,7 @@ GUARD_BAND_PX = float(1 << 21)
 
 def available() -> bool:
     """Whether the compiled search can run here (numba importable)."""
-    return numba is not None
+    return jit.available()
 
 
 def _nearest_face(xy: np.ndarray, verts: np.ndarray, faces: np.ndarray, height: int, width: int, near: float,
@@ -116,8 +113,8 @@ def _nearest_face(xy: np.ndarray, verts: np.ndarray, faces: np.ndarray, height: 
     return pixel, best_face[pixel]
 
 
-if numba is not None:
-    _compiled = numba.njit(cache=True, nogil=True)(_nearest_face)
+if jit.numba is not None:
+    _compiled = jit.numba.njit(cache=True, nogil=True)(_nearest_face)
 else:  # pragma: no cover
     _compiled = None
 
