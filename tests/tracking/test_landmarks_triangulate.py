@@ -8,6 +8,7 @@ import pytest
 from capture.calibration.camera import CalibratedCamera, opencv_pose
 from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.detect import BoxRelation
+from tracking.landmarks.facing import view_weights
 from tracking.landmarks.multiview import multiview_landmarks
 from tracking.landmarks.records import DETECTED, MISSED, PROJECTED, REPROJECTED, CameraLandmarks
 from tracking.landmarks.smooth import OneEuro, one_euro, zero_lag
@@ -135,3 +136,52 @@ def test_smoothing_restarts_after_gaps() -> None:
     x[6:] = 5.0
     out = one_euro(x, 30.0, OneEuro(1.0, 0.0))
     assert np.isnan(out[4:6]).all() and np.allclose(out[6], 5.0) and np.allclose(out[:4], 1.0)
+
+
+def _face(yaw_deg: float = 0.0) -> np.ndarray:
+    """(68, 3) points in the plane of a face looking along +z (turned by yaw about y), symmetric about
+    its centre at the origin: eyes, mouth corners and the other points on a ring."""
+    points = np.zeros((68, 3))
+    ring = np.linspace(0, 2 * np.pi, 68, endpoint=False)
+    points[:, 0], points[:, 1] = 0.06 * np.cos(ring), 0.07 * np.sin(ring)
+    points[36:42] = [-0.03, 0.03, 0.0]
+    points[42:48] = [0.03, 0.03, 0.0]
+    points[48], points[54] = [-0.025, -0.03, 0.0], [0.025, -0.03, 0.0]
+    points[17:] -= points[17:].mean(axis=0)
+    a = np.radians(yaw_deg)
+    R = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    return points @ R.T
+
+
+def _side_cameras(angles_deg: tuple[float, ...]) -> list[CalibratedCamera]:
+    K = np.array([[1200.0, 0, 320], [0, 1200.0, 220], [0, 0, 1]])
+    out = []
+    for angle in np.radians(angles_deg):
+        centre = np.array([np.sin(angle), 0.0, np.cos(angle)])
+        out.append(CalibratedCamera(640, 440, K, np.zeros(5), opencv_pose(look_at(centre, np.zeros(3)))))
+    return out
+
+
+def test_view_weights_are_the_cosine_to_each_camera_to_a_power() -> None:
+    cameras = _side_cameras((0.0, 45.0, 80.0))
+    frames = np.stack([_face(0.0), _face(45.0), np.full((68, 3), np.nan)])
+    w = view_weights(frames, cameras, 4.0)
+    expected = np.cos(np.radians([[0.0, 45.0, 80.0], [45.0, 0.0, 35.0]])) ** 4
+    assert np.allclose(w[:2], np.maximum(expected, 0.02), atol=1e-6)
+    assert np.array_equal(w[2], np.ones(3))  # no face direction: every view keeps its confidence
+    assert np.array_equal(view_weights(frames, cameras, 0.0), np.ones((3, 3)))
+    # mirrored, the eyes swap sides and the plane's normal flips: the weights do not depend on its sign
+    assert np.allclose(view_weights(frames[:1] * [-1.0, 1.0, 1.0], cameras, 4.0), w[:1], atol=1e-6)
+
+
+def test_weighting_views_by_obliqueness_keeps_a_biased_oblique_view_from_moving_the_points() -> None:
+    cameras = _side_cameras((0.0, 25.0, 50.0))  # every oblique camera on one side, as on the CI rig
+    truth = np.stack([_face(5.0 * k) for k in range(4)])
+    records = _records(cameras, truth, missed=(-1, -1))
+    records[2].points[..., 0] += 3.0  # the most oblique view's points shift consistently, as dlib's do
+    errors = {}
+    for power in (0.0, 8.0):
+        config = LandmarksConfig(ransac_threshold_px=6.0, oblique_power=power)
+        raw = multiview_landmarks(records, cameras, 30.0, config).landmarks.points_raw
+        errors[power] = np.median(np.linalg.norm(raw - truth, axis=-1)) * 1000
+    assert errors[8.0] < 0.3 * errors[0.0], errors

@@ -18,6 +18,7 @@ import numpy as np
 from capture.calibration.camera import CalibratedCamera
 from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.detect import BoxRelation, FaceBox
+from tracking.landmarks.facing import view_weights
 from tracking.landmarks.models import N_LANDMARKS
 from tracking.landmarks.records import (DETECTED, MISSED, PROJECTED, REPROJECTED, TRACKED, CameraLandmarks,
                                         SequenceLandmarks)
@@ -57,8 +58,15 @@ def _observations(records: Sequence[CameraLandmarks], min_confidence: float) -> 
 
 def _triangulate(records: Sequence[CameraLandmarks], cameras: Sequence[CalibratedCamera],
                  config: LandmarksConfig) -> Triangulation:
+    """RANSAC triangulation of every frame's points, then again with the views weighted by how squarely
+    they see the face (config.oblique_power; see facing.py)."""
     pixels, conf = _observations(records, config.min_confidence)
-    return triangulate(cameras, pixels, conf, config.ransac_threshold_px, config.min_views)
+    tri = triangulate(cameras, pixels, conf, config.ransac_threshold_px, config.min_views)
+    if config.oblique_power <= 0:
+        return tri
+    weights = view_weights(tri.points.reshape(-1, N_LANDMARKS, 3), cameras, config.oblique_power)
+    return triangulate(cameras, pixels, conf * np.repeat(weights, N_LANDMARKS, axis=0), config.ransac_threshold_px,
+                       config.min_views)
 
 
 def box_relation(records: Sequence[CameraLandmarks]) -> BoxRelation:
