@@ -120,3 +120,20 @@ def test_landmarks_3d_and_contact_sheet(root: tuple[Layout, np.ndarray]) -> None
     assert json.loads(json.dumps(report["metrics"]))["detection_rate_cam0"] == 1.0
     sheet = cv2.imread(str(sheet_path(layout, "S1", "SEQ")))
     assert sheet is not None and sheet.shape[1] == 4 * 320
+
+
+def test_per_camera_detection_is_not_redone_for_a_multiview_param() -> None:
+    from dataclasses import asdict, replace
+
+    from tracking.landmarks.config import LandmarksConfig
+    from tracking.landmarks.stage import Landmarks2D, Landmarks3D
+
+    base = LandmarksConfig()
+    for step, field, value, changes in ((Landmarks2D(), "oblique_power", 0.0, False),
+                                        (Landmarks2D(), "ransac_threshold_px", 9.0, False),
+                                        (Landmarks2D(), "spread_scale", 0.05, True),
+                                        (Landmarks3D(), "oblique_power", 0.0, True),
+                                        (Landmarks3D(), "spread_scale", 0.05, True)):  # its refits run dlib
+        before = step.key_params(asdict(base))
+        after = step.key_params(asdict(replace(base, **{field: value})))
+        assert (before != after) == changes, (step.name, field)

@@ -21,8 +21,6 @@ def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int): 
     from tracking.landmarks.track2d import FrameUnavailable
 
     def load(k: int) -> np.ndarray:
-        import cv2
-        import numpy as np
         path = layout.image(s, q, camera, k, downscale)
         if not path.is_file():  # a dropped frame: ingest wrote none (and OpenCV would warn on stderr)
             raise FrameUnavailable(f"{path}: missing")
@@ -40,6 +38,11 @@ def sequence_cameras(layout: Layout, s: str, q: str) -> list[str]:
     return [c for c in meta["cameras"] if c in rig]
 
 
+DETECTION_FIELDS = ("models_dir", "downscale", "upsample", "detector_threshold", "max_track_gap", "spread_scale")
+"""The fields the per-camera detection reads; the others are the multi-view step's (its key has all of them,
+since its refits run the predictor too)."""
+
+
 class Landmarks2D(Step):
     name = "landmarks"
     help = "68-point dlib landmarks with per-point confidence in every frame of one camera"
@@ -47,6 +50,9 @@ class Landmarks2D(Step):
     axes = ("subject", "sequence", "camera")
     config = LandmarksConfig
     after = ("ingest-sequence",)
+
+    def key_params(self, params: dict) -> dict:
+        return {k: v for k, v in params.items() if k in DETECTION_FIELDS}
 
     def inputs(self, layout: Layout, item: Item, params: LandmarksConfig) -> list[Path]:
         s, q, c = item.subject, item.sequence, item.camera
