@@ -427,7 +427,9 @@ def _nearest_edges(
     the open side (:func:`_uncovered_past`; false along the part of a contour over the surface).
     """
     a, b = corners[:, 0], corners[:, 1]
-    if compiled if compiled is not None else nearest_edge.available():
+    if compiled is None:
+        compiled = nearest_edge.available()
+    if compiled:
         found = nearest_edge.nearest_edges(a.numpy(), b.numpy(), normal.numpy(), mask.numpy(), crop.row0, crop.col0,
                                            crop.rows, crop.cols, crop.covered.numpy(), reach, _TINY,
                                            OPEN_SIDE_PX)

@@ -28,6 +28,9 @@ Faces that are dropped, not clipped
   (it keeps the fixed-point edge functions inside int64).
 - Faces whose snapped projection has zero area, and back faces when ``cull_backfaces`` is set.
 
+tracking/render/zbuffer.py runs the same search (same snapping, fill rule, dropping rules, float32 1/z and
+tie rule) as compiled loops when numba is installed; the tensor code here is its reference.
+
 Barycentrics are recomputed from the winning face id by :func:`barycentrics`, with plain tensor ops
 in the vertices' dtype, so they carry autograd to ``verts_cam`` (and on through any attribute
 interpolation); the integer coverage search itself is not differentiable.
@@ -41,7 +44,6 @@ from functools import cached_property
 
 import torch
 
-from tracking.render import zbuffer
 from tracking.render.checks import RenderInputError, require_positive_int, require_shape
 from tracking.render.gather import take
 
@@ -416,6 +418,8 @@ def visible_faces(
     numba search of tracking/render/zbuffer.py (identical results, several times faster); None = when
     numba is installed, False = this module's tensor code (the reference).
     """
+    from tracking.render import zbuffer  # it reads this module's constants
+
     require_positive_int(where, "chunk_pixels", chunk_pixels)
     if compiled is None:
         compiled = zbuffer.available()

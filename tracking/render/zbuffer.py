@@ -14,11 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from tracking.render import jit
-
-SUBPIXEL_BITS = 8
-SUBPIXEL = 1 << SUBPIXEL_BITS
-HALF = SUBPIXEL // 2
-GUARD_BAND_PX = float(1 << 21)
+from tracking.render.rasterize import _HALF as HALF
+from tracking.render.rasterize import GUARD_BAND_PX, SUBPIXEL
 
 
 def available() -> bool:
