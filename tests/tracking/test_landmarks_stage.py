@@ -129,10 +129,10 @@ def test_per_camera_detection_is_not_redone_for_a_multiview_param() -> None:
     from tracking.landmarks.stage import Landmarks2D, Landmarks3D
 
     base = LandmarksConfig()
-    for step, field, value, changes in ((Landmarks2D(), "oblique_power", 0.0, False),
+    for step, field, value, changes in ((Landmarks2D(), "oblique_power", 8.0, False),
                                         (Landmarks2D(), "ransac_threshold_px", 9.0, False),
                                         (Landmarks2D(), "spread_scale", 0.05, True),
-                                        (Landmarks3D(), "oblique_power", 0.0, True),
+                                        (Landmarks3D(), "oblique_power", 8.0, True),
                                         (Landmarks3D(), "spread_scale", 0.05, True)):  # its refits run dlib
         before = step.key_params(asdict(base))
         after = step.key_params(asdict(replace(base, **{field: value})))

@@ -28,11 +28,14 @@ class LandmarksConfig:
     """Reprojection error (full-resolution pixels) under which a view is an inlier of a 3D point."""
     min_views: int = 2
     """Inlier views a 3D point needs."""
-    oblique_power: float = 8.0
+    oblique_power: float = 0.0
     """Triangulate twice: the second time, each view's point confidences are scaled by the cosine between the
     face's forward direction (from the first) and the direction to that camera, to this power (0: once, no
     scaling). dlib's points shift consistently in oblique views; with every oblique camera on one side (CI rig,
-    cameras at 45, 22.5 and 0 deg) the raw 3D median error is 4.78 mm at 0, 4.47 at 2, 4.31 at 4, 4.23 at 8."""
+    cameras at 45, 22.5 and 0 deg) the raw 3D median error is 4.78 mm at 0, 4.47 at 2, 4.31 at 4, 4.23 at 8.
+    Off by default: on the same rig, tracking from the power-8 points fitted a shape that holds the jaw 0.9 deg
+    more closed throughout (jaw error 0.65 -> 1.04 deg, vertex error 0.83 -> 0.85 mm), though its rigid pose
+    and shape alone were closer to the truth."""
     refit_missing_views: bool = True
     """Refit the 68 points of views where the detector missed inside the box of the head projected from the
     other views."""
