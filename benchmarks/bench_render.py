@@ -78,17 +78,24 @@ def elapsed_ms(call) -> float:
     return (time.perf_counter() - start) * 1e3
 
 
-def time_config(width: int, height: int, ss: int, material_name: str, frames: int) -> Timing:
+def sphere_scene(width: int, height: int, frames: int):  # noqa: ANN201
+    """The benchmark sphere, its uv, intrinsics filling 80% of the image height, and frames + 1 poses turning
+    it about y: (verts, faces, uv, K, poses)."""
     verts, faces, uv = uv_sphere(59, 85)
     focal = 0.8 * height / (2 * 0.1 / 0.5)
     K = torch.tensor([[focal, 0.0, width / 2], [0.0, focal, height / 2], [0.0, 0.0, 1.0]])
+    poses = [verts * 0.1 @ rotation_y(0.05 * i).T + torch.tensor([0.0, 0.0, 0.5]) for i in range(frames + 1)]
+    return verts, faces, uv, K, poses
+
+
+def time_config(width: int, height: int, ss: int, material_name: str, frames: int) -> Timing:
+    verts, faces, uv, K, poses = sphere_scene(width, height, frames)
     gen = torch.Generator().manual_seed(0)
     if material_name == "vertex_colors":
         material = VertexColors(torch.rand(verts.shape[0], 3, generator=gen))
     else:
         material = Texture(uv=uv, uv_faces=faces, image=torch.rand(512, 512, 3, generator=gen))
     light = Lambert(direction=(0.3, -0.5, -1.0))
-    poses = [verts * 0.1 @ rotation_y(0.05 * i).T + torch.tensor([0.0, 0.0, 0.5]) for i in range(frames + 1)]
     render_rgba(poses[0], faces, K, height, width, material, ss=ss, lighting=light)
 
     full = [
@@ -117,10 +124,7 @@ def time_config(width: int, height: int, ss: int, material_name: str, frames: in
 
 def time_visibility(width: int, height: int, frames: int) -> dict:
     """Median ms of the visibility search (nearest face per pixel) compiled and as tensor code."""
-    verts, faces, _ = uv_sphere(59, 85)
-    focal = 0.8 * height / (2 * 0.1 / 0.5)
-    K = torch.tensor([[focal, 0.0, width / 2], [0.0, focal, height / 2], [0.0, 0.0, 1.0]])
-    poses = [verts * 0.1 @ rotation_y(0.05 * i).T + torch.tensor([0.0, 0.0, 0.5]) for i in range(frames + 1)]
+    _, faces, _, K, poses = sphere_scene(width, height, frames)
     out = {"width": width, "height": height}
     for name, compiled in (("tensor", False), ("compiled", True)):
         if compiled and not zbuffer.available():

@@ -232,8 +232,10 @@ def test_result_does_not_depend_on_chunk_size():
 
 
 def _awkward_mesh(gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """A soup plus a grid whose vertices sit on pixel centres and half-subpixel ties (snapping rounds
-    half to even), shared edges, a face across the near plane and one beyond the guard band."""
+    """A soup plus a grid with shared edges, a third of its vertices half a subpixel off (a rounding tie
+    before the projection's own float error), a face across the near plane and one beyond the guard band.
+    (A tie rounded the other way moves a vertex by 1/256 px, which rarely changes any pixel's coverage:
+    numba's rounding being numpy's half-to-even is what the two paths share, not what this mesh proves.)"""
     soup, soup_faces = random_soup(50, gen)
     grid = torch.stack(torch.meshgrid(torch.arange(7.0), torch.arange(6.0), indexing="ij"), -1).reshape(-1, 2)
     grid = grid.to(torch.float64) * 6.0 + 3.5

@@ -53,7 +53,7 @@ GUARD_BAND_PX = float(1 << 21)
 DEFAULT_CHUNK_PIXELS = 1 << 18
 _BARY_CHUNK = 1 << 18
 
-_HALF = SUBPIXEL // 2
+HALF_SUBPIXEL = SUBPIXEL // 2
 _FACE_MASK = (1 << 31) - 1
 _I64_MAX = torch.iinfo(torch.int64).max
 _I64_MIN = torch.iinfo(torch.int64).min
@@ -230,10 +230,10 @@ def _setup_faces(
         normal = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         keep &= (normal * tri[:, 0]).sum(1) < 0
 
-    row0 = -_floor_div(_HALF - _min3(y), SUBPIXEL)
-    row1 = _floor_div(_max3(y) - _HALF, SUBPIXEL)
-    col0 = -_floor_div(_HALF - _min3(x), SUBPIXEL)
-    col1 = _floor_div(_max3(x) - _HALF, SUBPIXEL)
+    row0 = -_floor_div(HALF_SUBPIXEL - _min3(y), SUBPIXEL)
+    row1 = _floor_div(_max3(y) - HALF_SUBPIXEL, SUBPIXEL)
+    col0 = -_floor_div(HALF_SUBPIXEL - _min3(x), SUBPIXEL)
+    col1 = _floor_div(_max3(x) - HALF_SUBPIXEL, SUBPIXEL)
     row0, row1 = row0.clamp(min=0), row1.clamp(max=height - 1)
     col0, col1 = col0.clamp(min=0), col1.clamp(max=width - 1)
     keep &= (row0 <= row1) & (col0 <= col1)
@@ -249,7 +249,7 @@ def _setup_faces(
     # E_i at pixel centre (SUBPIXEL*col + HALF, SUBPIXEL*row + HALF) in fixed point
     a = -SUBPIXEL * dy
     b = SUBPIXEL * dx
-    c = dx * (_HALF - y) - dy * (_HALF - x) - (~top_left).to(torch.int64)
+    c = dx * (HALF_SUBPIXEL - y) - dy * (HALF_SUBPIXEL - x) - (~top_left).to(torch.int64)
 
     xf, yf = x.to(torch.float64) / SUBPIXEL, y.to(torch.float64) / SUBPIXEL
     e1x, e1y = xf[:, 1] - xf[:, 0], yf[:, 1] - yf[:, 0]
