@@ -39,23 +39,35 @@ def face_forward(points: np.ndarray) -> np.ndarray:
         return normal / length
 
 
+def facing_cosines(points: np.ndarray, cameras: Sequence[CalibratedCamera]) -> np.ndarray:
+    """(T, 68, 3) world landmarks -> (T, C) cosine between the face's forward direction and the direction
+    from the face's centre (its inner points) to each camera; NaN where a frame has no direction. The
+    forward direction's sign is the one that faces the cameras on average."""
+    forward = face_forward(points)
+    to_camera = directions_to_cameras(points, cameras)
+    cosine = np.einsum("tcx,tx->tc", to_camera, forward)
+    return cosine * np.sign(np.nansum(cosine, axis=1, keepdims=True))
+
+
+def directions_to_cameras(points: np.ndarray, cameras: Sequence[CalibratedCamera]) -> np.ndarray:
+    """(T, 68, 3) world landmarks -> (T, C, 3) unit directions from the centre of each frame's inner points
+    to each camera (the origin where a frame has none)."""
+    inner = points[:, 17:]
+    finite = np.isfinite(inner).all(axis=2, keepdims=True)
+    centre = np.where(finite, inner, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1)
+    to_camera = np.stack([camera.centre[None, :] - centre for camera in cameras], axis=1)
+    return to_camera / np.linalg.norm(to_camera, axis=2, keepdims=True)
+
+
 def view_weights(points: np.ndarray, cameras: Sequence[CalibratedCamera], power: float) -> np.ndarray:
-    """(T, 68, 3) world landmarks (a first triangulation) -> (T, C) weights in [MIN_WEIGHT, 1]: the cosine
-    between the face's forward direction and the direction from the face to each camera, to `power`
-    (1 where a frame has no direction, and for power 0). The forward direction's sign is the one that
-    faces the cameras on average."""
+    """(T, 68, 3) world landmarks (a first triangulation) -> (T, C) weights in [MIN_WEIGHT, 1]: the
+    facing cosine of each view (facing_cosines) to `power` (1 where a frame has no direction, and for
+    power 0)."""
     n_frames = points.shape[0]
     weights = np.ones((n_frames, len(cameras)))
     if power <= 0 or not len(cameras):
         return weights
-    forward = face_forward(points)
-    inner = points[:, 17:]
-    finite = np.isfinite(inner).all(axis=2, keepdims=True)
-    centre = np.where(finite, inner, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1)
-    to_camera = np.stack([camera.centre[None, :] - centre for camera in cameras], axis=1)  # (T, C, 3)
-    to_camera /= np.linalg.norm(to_camera, axis=2, keepdims=True)
-    cosine = np.einsum("tcx,tx->tc", to_camera, forward)
-    cosine *= np.sign(np.nansum(cosine, axis=1, keepdims=True))
+    cosine = facing_cosines(points, cameras)
     known = np.isfinite(cosine).all(axis=1)
     weights[known] = np.clip(cosine[known], 0.0, 1.0) ** power
     return np.maximum(weights, MIN_WEIGHT)
