@@ -7,6 +7,10 @@ into the truth's world by the rigid transform that best maps the calibrated came
 true ones (Kabsch on each camera's centre and a point 0.25 m along its optical axis). With a
 perfect calibration that transform is the identity; its residual is reported as
 `calibration_alignment_mm`.
+
+3D medians: `lmk3d_err_mm_median` of the final (smoothed) points, all 68; `_inner_` of the 51 points off
+the jaw contour; `_lips_` of 48-67; `_raw_` before smoothing; `_triangulated_` before the photo-consistent
+depth (photo_depth.py).
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from tracking.landmarks.records import DETECTED, TRACKED, CameraLandmarks, Seque
 from tracking.landmarks.smooth import LIPS
 
 AXIS_M = 0.25
+INNER = slice(17, 68)
+"""The 51 points off the jaw contour (whose 3D position depends on the view that outlines it)."""
 
 
 def _anchors(camera: CalibratedCamera) -> np.ndarray:
@@ -51,7 +57,7 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
     errs2d: dict[str, list[np.ndarray]] = {}
     final2d: list[np.ndarray] = []
     detected = usable = 0
-    errs3d, raw3d, lips3d, residuals = [], [], [], []
+    errs3d, raw3d, tri3d, inner3d, lips3d, residuals = [], [], [], [], [], []
     for subject in layout.subjects():
         if (flt.subjects and subject not in flt.subjects) or not layout.ingest_source(subject).exists():
             continue
@@ -81,12 +87,14 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
             R, t, residual = world_alignment(calibrated, true_cams)
             residuals.append(residual)
             n = min(seq.n_frames, len(t3d))
-            for name, points, sink in (("points", seq.points, errs3d), ("raw", seq.points_raw, raw3d)):
+            for name, points, sink in (("points", seq.points, errs3d), ("raw", seq.points_raw, raw3d),
+                                       ("triangulated", seq.points_triangulated, tri3d)):
                 moved = points[:n].astype(np.float64) @ R.T + t
                 err = np.linalg.norm(moved - t3d[:n], axis=-1) * 1000.0
                 sink.append(err[np.isfinite(err)])
                 if name == "points":
                     lips3d.append(err[:, LIPS][np.isfinite(err[:, LIPS])])
+                    inner3d.append(err[:, INNER][np.isfinite(err[:, INNER])])
             for i, serial in enumerate(seq.serials):
                 if serial in true_serials:
                     ci = true_serials.index(serial)
@@ -102,7 +110,9 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
     out["lmk2d_final_err_px_median"] = median(final2d)
     out["detection_rate"] = detected / usable if usable else float("nan")
     out["lmk3d_err_mm_median"] = median(errs3d)
+    out["lmk3d_inner_err_mm_median"] = median(inner3d)
     out["lmk3d_raw_err_mm_median"] = median(raw3d)
+    out["lmk3d_triangulated_err_mm_median"] = median(tri3d)
     out["lmk3d_lips_err_mm_median"] = median(lips3d)
     out["calibration_alignment_mm"] = float(np.mean(residuals)) * 1000.0 if residuals else float("nan")
     return out

@@ -114,16 +114,26 @@ class SequenceLandmarks:
     points: np.ndarray
     """(T, 68, 3) float32 world metres (calibration frame), temporally smoothed; NaN where untriangulated."""
     points_raw: np.ndarray
-    """(T, 68, 3) float32 triangulated before smoothing."""
+    """(T, 68, 3) float32 before smoothing: triangulated, then moved in depth where `depth_refined`."""
     inliers: np.ndarray
     """(T, 68, C) bool: the views the RANSAC kept for each point."""
     reprojection_px: np.ndarray
-    """(T, 68, C) float32 distance between each view's 2D fit and the reprojected raw 3D point; NaN where the
-    view has no fit."""
+    """(T, 68, C) float32 distance between each view's 2D fit and the reprojected triangulated point; NaN where
+    the view has no fit."""
     views: np.ndarray
     """(C, T, 68, 2) float32 final 2D points per view: the fit where it is an inlier, else the reprojection."""
     view_status: np.ndarray
     """(C, T) str: the status of each view's 2D fit (STATUSES); REPROJECTED where the points are projections."""
+    points_triangulated: np.ndarray | None = None
+    """(T, 68, 3) float32 as the RANSAC triangulated them (points_raw where a file has none)."""
+    depth_refined: np.ndarray | None = None
+    """(T, 68) bool: the points photo_depth.py moved along a view's ray (all False where a file has none)."""
+
+    def __post_init__(self) -> None:
+        if self.points_triangulated is None:
+            self.points_triangulated = self.points_raw
+        if self.depth_refined is None:
+            self.depth_refined = np.zeros(self.points_raw.shape[:2], bool)
 
     @property
     def n_frames(self) -> int:
@@ -134,7 +144,9 @@ class SequenceLandmarks:
             np.savez_compressed(fh, serials=np.array(self.serials, dtype="<U128"),
                                 points=self.points.astype(np.float32), points_raw=self.points_raw.astype(np.float32),
                                 inliers=self.inliers.astype(bool), reprojection_px=self.reprojection_px.astype(np.float32),
-                                views=self.views.astype(np.float32), view_status=self.view_status.astype("<U12"))
+                                views=self.views.astype(np.float32), view_status=self.view_status.astype("<U12"),
+                                points_triangulated=np.asarray(self.points_triangulated, np.float32),
+                                depth_refined=np.asarray(self.depth_refined, bool))
 
     @classmethod
     def load(cls, path: Path) -> SequenceLandmarks:
@@ -147,6 +159,10 @@ class SequenceLandmarks:
                             "points_raw": (None, N_LANDMARKS, 3), "inliers": (None, N_LANDMARKS, None),
                             "reprojection_px": (None, N_LANDMARKS, None), "views": (None, None, N_LANDMARKS, 2),
                             "view_status": (None, None)})
+        optional = {"points_triangulated": (len(data["points_raw"]), N_LANDMARKS, 3),
+                    "depth_refined": (len(data["points_raw"]), N_LANDMARKS)}
+        _check(path, data, {k: shape for k, shape in optional.items() if k in data})
         return cls(serials=tuple(str(s) for s in data["serials"]), points=data["points"],
                    points_raw=data["points_raw"], inliers=data["inliers"], reprojection_px=data["reprojection_px"],
-                   views=data["views"], view_status=data["view_status"])
+                   views=data["views"], view_status=data["view_status"],
+                   points_triangulated=data.get("points_triangulated"), depth_refined=data.get("depth_refined"))
