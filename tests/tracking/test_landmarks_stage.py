@@ -137,3 +137,17 @@ def test_per_camera_detection_is_not_redone_for_a_multiview_param() -> None:
         before = step.key_params(asdict(base))
         after = step.key_params(asdict(replace(base, **{field: value})))
         assert (before != after) == changes, (step.name, field)
+
+
+def test_photo_consistent_depth_puts_the_points_on_the_photo(root: tuple[Layout, np.ndarray]) -> None:
+    """The photo is the plane z = 0: dlib's disagreement between views moves the triangulated points off
+    it, the photo-consistent depth brings them back (whatever dlib's error along the plane)."""
+    layout, _ = root
+    seq = SequenceLandmarks.load(layout.landmarks_3d("S1", "SEQ"))
+    moved = seq.depth_refined
+    assert moved[:, 17:].mean() > 0.95  # the contour too, on the photo's side of the mattes
+    off_mm = np.abs(seq.points_raw[..., 2])[moved] * 1000
+    before_mm = np.abs(seq.points_triangulated[..., 2])[moved] * 1000
+    assert np.median(off_mm) < 0.2 and np.median(off_mm) < 0.5 * np.median(before_mm) and off_mm.max() < 1.0
+    metrics = schema.read(layout.report("landmarks-3d", "S1", "SEQ"), "stage-report")["metrics"]
+    assert metrics["depth_refined_fraction"] > 0.95 and 0 < metrics["depth_moved_mm_median"] < 2.0

@@ -36,6 +36,31 @@ class LandmarksConfig:
     Off by default: on the same rig, tracking from the power-8 points fitted a shape that holds the jaw 0.9 deg
     more closed throughout (jaw error 0.65 -> 1.04 deg, vertex error 0.83 -> 0.85 mm), though its rigid pose
     and shape alone were closer to the truth."""
+    photo_depth: bool = True
+    """Move each 3D landmark along the ray of the view that sees the face most squarely to the depth where the
+    neighbouring views see the same surface patch (photo_depth.py); the jaw contour only where that view has a
+    matte. CI rig (cameras at -45, -22.5 and 0 deg working, +22.5 missing; 3 sentences): all 68 points' median
+    error 4.78 -> 2.19 mm, the 51 inner points' 3.78 -> 1.95 mm."""
+    photo_range_mm: float = 15.0
+    """Depths searched: the triangulated depth plus or minus this."""
+    photo_step_mm: float = 0.5
+    """Spacing of the searched depths (a parabola through the peak refines within one step; 0.25 gave the
+    same errors on the CI rig)."""
+    photo_patch_radius_px: int = 3
+    """Half-width in samples of the correlated patch (at the fine scale one reference pixel apart, at the coarse
+    one two). On the CI rig radius 1/2/3/4/5 gave all-68 medians of 2.40/2.12/2.18/2.23/2.44 mm (min NCC 0.5):
+    a larger patch matches worse on the curved face, a smaller one finds look-alikes. Against a neighbour
+    showing another surface (tests/tracking/test_landmarks_photo_depth.py) radius 2 moved 23% of the points
+    at min NCC 0.5 and 4% at 0.7, radius 3 6% at 0.5 and 0.7% at 0.6: radius 3 at 0.6 is the safe pair."""
+    photo_max_angle_deg: float = 35.0
+    """Only views within this angle of the reference view (seen from the face) are matched: adding the CI rig's
+    45 deg view to its 22.5 deg one raised the median from 2.23 to 2.75 mm (the patch's perspective changes too
+    much that far round)."""
+    photo_min_ncc: float = 0.6
+    """Correlation peak (mean over views and patch scales) a point needs to move (radius 3: 0.5/0.6 gave
+    2.18/2.19 mm on the CI rig; see photo_patch_radius_px for what it guards against)."""
+    photo_max_neighbours: int = 4
+    """Views matched per frame at most (the closest in angle to the reference)."""
     refit_missing_views: bool = True
     """Refit the 68 points of views where the detector missed inside the box of the head projected from the
     other views."""

@@ -4,7 +4,8 @@ A view whose detector missed the face (MISSED) gets its box from the head triang
 other views: the 3D landmarks are projected into it and turned into the box dlib's detector
 would have drawn (`BoxRelation`, fitted on this sequence's detections), the predictor fits the
 68 points there (PROJECTED) and everything is triangulated again. Points of views that are not
-inliers (or have no fit) are filled by reprojecting the 3D points.
+inliers (or have no fit) are filled by reprojecting the 3D points. Given the images, the points then
+move in depth to where the views agree photometrically (photo_depth.py) before smoothing.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.detect import BoxRelation, FaceBox
 from tracking.landmarks.facing import view_weights
 from tracking.landmarks.models import N_LANDMARKS
+from tracking.landmarks.photo_depth import GrayReader, MatteReader, photo_depth
 from tracking.landmarks.records import (DETECTED, MISSED, PROJECTED, REPROJECTED, TRACKED, CameraLandmarks,
                                         SequenceLandmarks)
 from tracking.landmarks.smooth import OneEuro, smooth_landmarks
@@ -45,6 +47,8 @@ class MultiviewResult:
     """The 2D records with the PROJECTED refits added."""
     refitted: int
     """Views refitted in a box projected from the other views."""
+    depth_refined: int
+    """3D points moved to their photo-consistent depth."""
 
 
 def _observations(records: Sequence[CameraLandmarks], min_confidence: float) -> tuple[np.ndarray, np.ndarray]:
@@ -104,8 +108,11 @@ def _refit_missing(records: list[CameraLandmarks], cameras: Sequence[CalibratedC
 
 
 def multiview_landmarks(records: Sequence[CameraLandmarks], cameras: Sequence[CalibratedCamera], fps: float,
-                        config: LandmarksConfig, refit: Refit | None = None) -> MultiviewResult:
-    """3D landmarks of a sequence from its per-view records (same serial order as `cameras`)."""
+                        config: LandmarksConfig, refit: Refit | None = None, read_gray: GrayReader | None = None,
+                        downscale: int = 1, read_matte: MatteReader | None = None) -> MultiviewResult:
+    """3D landmarks of a sequence from its per-view records (same serial order as `cameras`). `read_gray`
+    gives the images at pyramid level `downscale` and `read_matte` the mattes for the photo-consistent
+    depth (config.photo_depth); without images the points stay as triangulated."""
     records = [CameraLandmarks(r.serial, r.points.copy(), r.confidence.copy(), r.box.copy(), r.box_score.copy(),
                                r.status.copy(), r.reason.copy()) for r in records]
     n_frames = records[0].n_frames
@@ -119,13 +126,19 @@ def multiview_landmarks(records: Sequence[CameraLandmarks], cameras: Sequence[Ca
         if refitted:
             tri = _triangulate(records, cameras, config)
     c = len(records)
-    raw = tri.points.reshape(n_frames, N_LANDMARKS, 3)
+    triangulated = tri.points.reshape(n_frames, N_LANDMARKS, 3)
     inliers = tri.inliers.reshape(n_frames, N_LANDMARKS, c)
     errors = tri.errors_px.reshape(n_frames, N_LANDMARKS, c)
+    raw, refined = triangulated, np.zeros((n_frames, N_LANDMARKS), bool)
+    if config.photo_depth and read_gray is not None:
+        pixels = np.stack([r.points for r in records]).astype(np.float64)
+        fitted = np.stack([np.isin(r.status, FITTED) for r in records])
+        depth = photo_depth(triangulated, pixels, fitted, inliers, cameras, read_gray, config, downscale, read_matte)
+        raw, refined = depth.points, depth.refined
     views = np.full((c, n_frames, N_LANDMARKS, 2), np.nan, np.float32)
     status = np.empty((c, n_frames), dtype="<U12")
     for i, (record, camera) in enumerate(zip(records, cameras)):
-        projected, _ = project(camera, tri.points)
+        projected, _ = project(camera, raw.reshape(-1, 3))
         projected = projected.reshape(n_frames, N_LANDMARKS, 2)
         keep = inliers[:, :, i]
         views[i] = np.where(keep[..., None], record.points, projected)
@@ -138,5 +151,7 @@ def multiview_landmarks(records: Sequence[CameraLandmarks], cameras: Sequence[Ca
     smoothed = smooth_landmarks(raw, fps, face, lips)
     landmarks = SequenceLandmarks(serials=tuple(r.serial for r in records), points=smoothed.astype(np.float32),
                                   points_raw=raw.astype(np.float32), inliers=inliers,
-                                  reprojection_px=errors.astype(np.float32), views=views, view_status=status)
-    return MultiviewResult(landmarks=landmarks, records=records, refitted=refitted)
+                                  reprojection_px=errors.astype(np.float32), views=views, view_status=status,
+                                  points_triangulated=triangulated.astype(np.float32), depth_refined=refined)
+    return MultiviewResult(landmarks=landmarks, records=records, refitted=refitted,
+                           depth_refined=int(refined.sum()))

@@ -13,6 +13,8 @@ from gsdata.step import Item, RunContext, Step, subject_cameras
 from tracking.landmarks.config import LandmarksConfig
 
 CODE_VERSION = "1"
+MULTIVIEW_VERSION = "2"
+"""landmarks-3d's own: 2 added the photo-consistent depth (the per-camera detection is unchanged)."""
 
 
 def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int):  # noqa: ANN202
@@ -90,8 +92,9 @@ class Landmarks2D(Step):
 
 class Landmarks3D(Step):
     name = "landmarks-3d"
-    help = "RANSAC multi-view triangulation of the 68 landmarks, refits of missed views, low-lag smoothing"
-    version = CODE_VERSION
+    help = ("RANSAC multi-view triangulation of the 68 landmarks, refits of missed views, photo-consistent depth, "
+            "low-lag smoothing")
+    version = MULTIVIEW_VERSION
     axes = ("subject", "sequence")
     config = LandmarksConfig
     after = ("landmarks", "calibrate", "matte")
@@ -135,7 +138,22 @@ class Landmarks3D(Step):
             points, confidence = fit_landmarks(gray, scaled, models, p.spread_scale)
             return points * p.downscale, confidence
 
-        result = multiview_landmarks(records, cameras, float(meta["fps"]), p, refit)
+        def read_gray(view: int, frame: int):  # noqa: ANN202
+            try:
+                return cv2.cvtColor(loaders[view](frame), cv2.COLOR_RGB2GRAY).astype("float32")
+            except FrameUnavailable:
+                return None
+
+        def read_matte(view: int, frame: int):  # noqa: ANN202
+            path = layout.matte(s, q, serials[view], frame)
+            raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+            if raw is None or raw.shape[:2] != (cameras[view].height, cameras[view].width):
+                return None
+            alpha = raw.astype("float32") / (65535.0 if raw.dtype == "uint16" else 255.0)
+            return alpha[..., -1] if alpha.ndim == 3 else alpha
+
+        result = multiview_landmarks(records, cameras, float(meta["fps"]), p, refit, read_gray, p.downscale,
+                                     read_matte)
         result.landmarks.save(ctx.out(layout.landmarks_3d(s, q)))
         frame = p.sheet_frame if p.sheet_frame is not None else result.landmarks.n_frames // 2
         sheet = _sheet(layout, s, q, serials, result.landmarks, frame)
@@ -143,7 +161,8 @@ class Landmarks3D(Step):
         if not cv2.imwrite(str(ctx.out(sheet_file)), sheet[..., ::-1]):
             raise RuntimeError(f"OpenCV could not write {sheet_file}")
         ctx.report(metrics=_metrics(result, records), pictures=[sheet_file],
-                   warnings=_warnings(result), details={"sheet_frame": frame, "refitted_views": result.refitted})
+                   warnings=_warnings(result), details={"sheet_frame": frame, "refitted_views": result.refitted,
+                                                        "depth_refined_points": result.depth_refined})
 
 
 def sheet_path(layout: Layout, s: str, q: str) -> Path:
@@ -186,6 +205,10 @@ def _metrics(result, records) -> dict[str, float | int | None]:  # noqa: ANN001
     out["triangulated_fraction"] = float(np.isfinite(lm.points_raw).all(axis=2).mean())
     out["inlier_views_mean"] = float(lm.inliers.sum(axis=2).mean())
     out["refitted_views"] = result.refitted
+    inner = np.isfinite(lm.points_triangulated[:, 17:]).all(axis=2)
+    out["depth_refined_fraction"] = float(lm.depth_refined[:, 17:][inner].mean()) if inner.any() else None
+    moved = np.linalg.norm(lm.points_raw - lm.points_triangulated, axis=2)[lm.depth_refined] * 1000.0
+    out["depth_moved_mm_median"] = float(np.median(moved)) if moved.size else None
     out["reprojected_views"] = int((lm.view_status == "reprojected").sum())
     return out
 
