@@ -18,6 +18,10 @@ from tracking.landmarks.triangulate import project, undistort
 RADIUS = 0.1
 """The surface: a sphere at the origin, its textured cap towards the cameras (+z)."""
 W, H = 640, 440
+MOUTH = (0.02, 0.006, -0.035)
+"""An open mouth: its opening's half-width, half-height and centre height (metres, on the cap)."""
+TEETH_MM = 12.0
+"""How far behind the lips the open mouth shows another surface."""
 
 
 def cameras_at(degrees: tuple[float, ...]) -> list[CalibratedCamera]:
@@ -41,8 +45,11 @@ def texture(points: np.ndarray, seed: int = 0) -> np.ndarray:
     return np.clip(value, 0.0, 255.0)
 
 
-def render(camera: CalibratedCamera, seed: int = 0, flat: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """The sphere seen by `camera`: (H, W) float32 grey image (background 40) and its (H, W) alpha."""
+def render(camera: CalibratedCamera, seed: int = 0, flat: bool = False, open_mouth: bool = False
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """The sphere seen by `camera`: (H, W) float32 grey image (background 40) and its (H, W) alpha. With
+    `open_mouth`, rays through the MOUTH opening see a plane TEETH_MM behind it, textured otherwise and with
+    three times the contrast."""
     ys, xs = np.mgrid[0:H, 0:W]
     normalised = undistort(camera, np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
     rot = camera.world_2_cam.matrix[:3, :3]
@@ -56,26 +63,43 @@ def render(camera: CalibratedCamera, seed: int = 0, flat: bool = False) -> tuple
     points = centre + s[:, None] * rays
     grey = np.full(len(rays), 40.0)
     grey[hit] = 128.0 if flat else texture(points[hit], seed)
+    if open_mouth:
+        half_w, half_h, y0 = MOUTH
+        inside = hit & ((points[:, 0] / half_w) ** 2 + ((points[:, 1] - y0) / half_h) ** 2 < 1.0)
+        wall_z = np.sqrt(RADIUS ** 2 - y0 ** 2) - TEETH_MM / 1000.0
+        wall = centre + ((wall_z - centre[2]) / rays[inside, 2])[:, None] * rays[inside]
+        grey[inside] = np.clip(128.0 + 3.0 * (texture(wall, seed + 11) - 128.0), 0.0, 255.0)  # teeth: contrasty
     return grey.reshape(H, W).astype(np.float32), hit.reshape(H, W).astype(np.float32)
 
 
-def face_points(rng: np.random.Generator) -> np.ndarray:
-    """(68, 3) points on the sphere's cap, eyes and mouth corners where a face has them (facing +z)."""
+def face_points(rng: np.random.Generator, open_mouth: bool = False) -> np.ndarray:
+    """(68, 3) points on the sphere's cap, eyes and lips where a face has them (facing +z); with
+    `open_mouth` the inner lips on the MOUTH opening's edge."""
     xy = rng.uniform(-0.045, 0.045, size=(68, 2))
+    xy[:48, 1] = rng.uniform(-0.02, 0.045, size=48)  # clear of the mouth
     xy[36:42] = [-0.03, 0.03] + rng.normal(scale=0.004, size=(6, 2))
     xy[42:48] = [0.03, 0.03] + rng.normal(scale=0.004, size=(6, 2))
-    xy[48], xy[54] = [-0.025, -0.035], [0.025, -0.035]
+    outer = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)  # 48-59 from the left corner, upper lip first
+    xy[48:60] = np.column_stack([-0.025 * np.cos(outer), -0.035 + 0.008 * np.sin(outer)])
+    inner = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)  # 60-67 likewise
+    xy[60:68] = np.column_stack([-0.02 * np.cos(inner), -0.035 + 0.003 * np.sin(inner)])
+    xy[48:68] += rng.normal(scale=0.001, size=(20, 2))
+    if open_mouth:
+        half_w, half_h, y0 = MOUTH
+        xy[48:60] = np.column_stack([-(half_w + 0.005) * np.cos(outer), y0 + (half_h + 0.006) * np.sin(outer)])
+        xy[60:68] = np.column_stack([-half_w * 1.02 * np.cos(inner), y0 + half_h * 1.02 * np.sin(inner)])
     z = np.sqrt(RADIUS ** 2 - (xy ** 2).sum(axis=1))
     return np.column_stack([xy, z])
 
 
-def scene(degrees: tuple[float, ...], n_frames: int = 2, seed: int = 0, flat: bool = False):  # noqa: ANN201
+def scene(degrees: tuple[float, ...], n_frames: int = 2, seed: int = 0, flat: bool = False,  # noqa: ANN201
+          open_mouth: bool = False):
     """Cameras, true points (T, 68, 3), their pixels (C, T, 68, 2), images and mattes per view."""
     rng = np.random.default_rng(seed)
     cameras = cameras_at(degrees)
-    truth = np.stack([face_points(rng) for _ in range(n_frames)])
+    truth = np.stack([face_points(rng, open_mouth) for _ in range(n_frames)])
     pixels = np.stack([np.stack([project(cam, truth[k])[0] for k in range(n_frames)]) for cam in cameras])
-    renders = [render(cam, flat=flat) for cam in cameras]
+    renders = [render(cam, flat=flat, open_mouth=open_mouth) for cam in cameras]
     return cameras, truth, pixels, [r[0] for r in renders], [r[1] for r in renders]
 
 
@@ -138,6 +162,66 @@ def test_featureless_or_mismatched_patches_keep_their_triangulated_depth() -> No
     other, _ = render(cameras[0], seed=7)  # the neighbour shows another surface
     mismatched = run(cameras, truth, pixels, [other, images[1]], mattes, start)
     assert mismatched.refined.mean() < 0.1
+
+
+def test_references_near_the_first_average_out_the_detector_noise() -> None:
+    """Each reference view moves its own (noisy) detections onto the surface; averaging views within
+    photo_reference_angle_deg of the most frontal one lowers the error, a view further round is not used,
+    and the jaw contour comes from the first reference alone."""
+    cameras, truth, pixels, images, mattes = scene((-12.0, 0.0, 12.0), n_frames=3)
+    noisy = pixels + np.random.default_rng(5).normal(scale=1.0, size=pixels.shape)  # each view's detector
+    start = pushed_in_depth(truth, cameras[1])
+    one = run(cameras, truth, noisy, images, mattes, start, LandmarksConfig(photo_references=1))
+    three = run(cameras, truth, noisy, images, mattes, start, LandmarksConfig(photo_references=3))
+    assert (one.reference == 1).all() and (three.reference == 1).all()
+    inner = slice(CONTOUR, 68)
+    err_one = np.linalg.norm(one.points - truth, axis=-1)[:, inner] * 1000
+    err_three = np.linalg.norm(three.points - truth, axis=-1)[:, inner] * 1000
+    assert np.median(err_three) < 0.8 * np.median(err_one)
+    assert np.array_equal(three.points[:, :CONTOUR], one.points[:, :CONTOUR])
+
+    near = run(cameras, truth, noisy, images, mattes, start, LandmarksConfig(photo_references=3,
+                                                                             photo_reference_angle_deg=8.0))
+    assert np.array_equal(near.points, one.points)  # the 12 deg views are too far round to be references
+
+
+def test_the_mouth_opening_is_masked_and_the_inner_lips_stay_on_the_lips() -> None:
+    """Through the open mouth the views see a surface TEETH_MM behind the lips, and the opening's edge moves
+    with the view: the inner lips (on that edge) match on the lips' side of their patches. Where the
+    detector puts them on the teeth instead, photo_lip_depth_mm keeps them near their outer partners."""
+    cameras, truth, pixels, images, mattes = scene((-20.0, 0.0, 20.0), open_mouth=True)
+    start = pushed_in_depth(truth, cameras[1])
+    out = run(cameras, truth, pixels, images, mattes, start)
+    lips = slice(60, 68)
+    assert out.refined[:, lips].mean() > 0.8
+    err_mm = np.linalg.norm(out.points - truth, axis=-1)[:, lips][out.refined[:, lips]] * 1000
+    # (unmasked, fewer than half move and some by 8 mm; what is left is the octagon the 8 points outline
+    # against the elliptic opening)
+    assert np.median(err_mm) < 1.2 and err_mm.max() < 2.0
+
+    # the detector's inner lips on the teeth: 3.5 mm inside the opening's edge, on the plane behind
+    half_w, half_h, y0 = MOUTH
+    inner = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
+    wall_z = np.sqrt(RADIUS ** 2 - y0 ** 2) - TEETH_MM / 1000.0
+    teeth = np.column_stack([-(half_w - 0.0035) * np.cos(inner), y0 + (half_h - 0.0035) * np.sin(inner),
+                             np.full(8, wall_z)])
+    on_teeth = pixels.copy()
+    for c, camera in enumerate(cameras):
+        on_teeth[c, :, lips] = project(camera, teeth)[0]
+    reference = cameras[1]
+    axis = reference.world_2_cam.matrix[2, :3]
+    partners = [48, 50, 51, 52, 54, 58, 57, 56]
+    for bound, deep in ((6.0, False), (40.0, True)):
+        got = run(cameras, truth, on_teeth, images, mattes, start, LandmarksConfig(photo_lip_depth_mm=bound))
+        behind_mm = ((got.points[:, lips] - got.points[:, partners]) @ axis) * 1000  # + = further away
+        moved = got.refined[:, lips]
+        on_the_teeth = np.linalg.norm(got.points[:, lips] - teeth, axis=-1) < 0.001
+        if deep:  # unbounded, most go to the teeth
+            assert moved.mean() > 0.5 and on_the_teeth[moved].mean() > 0.8
+        else:
+            assert np.all(np.abs(behind_mm[moved]) <= bound + 0.5)
+            teeth_behind_mm = ((teeth - got.points[:, partners]) @ axis) * 1000
+            assert not (on_the_teeth & (teeth_behind_mm > bound + 0.5)).any()
 
 
 def test_unreadable_images_skip_the_frame_and_the_search_range_is_honoured() -> None:

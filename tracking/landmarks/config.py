@@ -37,10 +37,12 @@ class LandmarksConfig:
     more closed throughout (jaw error 0.65 -> 1.04 deg, vertex error 0.83 -> 0.85 mm), though its rigid pose
     and shape alone were closer to the truth."""
     photo_depth: bool = True
-    """Move each 3D landmark along the ray of the view that sees the face most squarely to the depth where the
-    neighbouring views see the same surface patch (photo_depth.py); the jaw contour only where that view has a
-    matte. CI rig (cameras at -45, -22.5 and 0 deg working, +22.5 missing; 3 sentences): all 68 points' median
-    error 4.78 -> 2.19 mm, the 51 inner points' 3.78 -> 1.95 mm."""
+    """Move each 3D landmark along the rays of the views that see the face most squarely to the depth where the
+    neighbouring views see the same surface patch (photo_depth.py); the jaw contour only where the first of
+    those views has a matte. All 68 points' median error, triangulated -> refined: CI rig (cameras at -45,
+    -22.5 and 0 deg working, +22.5 missing; 3 sentences) 4.78 -> 2.17 mm (inner 51: 3.78 -> 1.93 mm);
+    16-camera rig (2 sentences) 3.84 -> 1.94 mm. Tracking on the CI rig from refined points (one reference,
+    before the mouth mask): vertex error 0.83 -> 0.70 mm, jaw 0.65 -> 0.52 deg."""
     photo_range_mm: float = 15.0
     """Depths searched: the triangulated depth plus or minus this."""
     photo_step_mm: float = 0.5
@@ -59,6 +61,19 @@ class LandmarksConfig:
     photo_min_ncc: float = 0.6
     """Correlation peak (mean over views and patch scales) a point needs to move (radius 3: 0.5/0.6 gave
     2.18/2.19 mm on the CI rig; see photo_patch_radius_px for what it guards against)."""
+    photo_lip_depth_mm: float = 6.0
+    """Each inner-lip point (60-67) may only move to depths (along the reference camera's axis) within this of
+    the outer-lip point across the lip from it: with the mouth open, dlib puts the inner lips on the teeth's
+    edges, some 10 mm behind the lips, and the patch matches there."""
+    photo_references: int = 3
+    """Views whose rays the points move along, each with its own dlib points: the refined points are averaged
+    over them (the jaw contour's from the first only: each view outlines another line on the face). The first
+    is the view that sees the face most squarely, the others must be within photo_reference_angle_deg of it.
+    16-camera rig: 1/2/3 references gave 2.03/1.98/1.94 mm over all 68 points."""
+    photo_reference_angle_deg: float = 18.0
+    """How far (seen from the face) a further reference view may be from the first: on the CI rig, averaging in
+    the 22.5 deg view's points raised the median from 2.17 to 2.25 mm (dlib's points drift in oblique views);
+    on the 16-camera rig the 15 deg views lowered it."""
     photo_max_neighbours: int = 4
     """Views matched per frame at most (the closest in angle to the reference)."""
     refit_missing_views: bool = True

@@ -16,14 +16,24 @@ photo_* fields of LandmarksConfig set the search.
 
 The jaw contour's points (0-16) lie on the face's outline in the reference view, where a patch
 straddles the background: there the reference view's matte weights the patch, so only the head's side
-of it is matched (without a matte they are left as triangulated). A point keeps its triangulated
-position when no neighbour sees it, the reference view is not one of its RANSAC inliers, the
-correlation peak is weaker than `photo_min_ncc` (an occluded or featureless patch) or lies on the
-edge of the search range, or the reference patch is flat (grey-value spread under MIN_CONTRAST).
+of it is matched (without a matte they are left as triangulated). Likewise the inside of the mouth
+opening (the inner lips' outline in the reference view) is masked out of every patch, and the inner lips
+may not move further than `photo_lip_depth_mm` in depth from the outer lips across from them: dlib often
+puts them on the teeth's edges, some 10 mm behind the lips, and their patches match there. A point
+keeps its triangulated position when no neighbour sees it, the reference view is not one of its RANSAC
+inliers, the correlation peak is weaker than `photo_min_ncc` (an occluded or featureless patch) or lies
+on the edge of the depths searched, or the reference patch is flat (grey-value spread under
+MIN_CONTRAST).
 
-On the CI rig (config.py's photo_* docstrings) this halves the triangulated error (4.78 -> 2.19 mm median
-over all 68 points); what is left is mostly dlib's own error across the reference ray (its 2 px in the
-frontal view are some 1.5 mm on the face) and the jaw contour's far side, which no neighbour sees.
+Where more than one view faces the face nearly as squarely (within `photo_reference_angle_deg` of the most
+frontal), each is a reference in turn, with its own dlib points, and the refined points are averaged: dlib's
+error across the ray is partly independent between views. The jaw contour comes from the first reference
+alone (each view outlines another line on the face).
+
+This halves the triangulated error (config.py's photo_depth: 4.78 -> 2.17 mm median over all 68 points on
+the CI rig, 3.84 -> 1.94 mm on a 16-camera rig); what is left is mostly dlib's own error across the
+reference ray (its 2 px in the frontal view are some 1.5 mm on the face) and the jaw contour's far side,
+which no neighbour sees.
 """
 
 from __future__ import annotations
@@ -44,6 +54,10 @@ CONTOUR = 17
 PATCH_SCALES = (1.0, 2.0)
 """Patch sample spacings, in reference-view pixels at the point's depth: the fine scale locates, the
 coarse one keeps the peak from locking onto a neighbouring look-alike."""
+INNER_LIPS = slice(60, 68)
+"""iBUG points 60-67: the mouth opening's outline, whose inside is masked out of every patch."""
+LIP_PARTNERS = ((60, 48), (61, 50), (62, 51), (63, 52), (64, 54), (65, 58), (66, 57), (67, 56))
+"""Each inner-lip point and the outer-lip point across the lip from it."""
 MIN_CONTRAST = 2.0
 """Grey-value standard deviation (0-255) a reference patch needs; flatter patches cannot be matched."""
 
@@ -62,7 +76,8 @@ class PhotoDepth:
     score: np.ndarray
     """(T, 68) float32 correlation peak (NaN where not searched)."""
     reference: np.ndarray
-    """(T,) int view index whose ray each frame's points moved along (-1: no search that frame)."""
+    """(T,) int: each frame's first reference view, whose ray the contour moved along and whose correlation
+    peaks `score` holds (-1: no search that frame)."""
 
 
 def _rays(camera: CalibratedCamera, pixels: np.ndarray) -> np.ndarray:
@@ -99,6 +114,25 @@ def _ncc(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
         return (w * a * b).sum(-1) / np.sqrt((w * a * a).sum(-1) * (w * b * b).sum(-1))
 
 
+def _references(candidates: list[int], facing: np.ndarray, to_camera: np.ndarray, search: LandmarksConfig
+                ) -> list[int]:
+    """The views whose rays the points move along: the one facing the face most squarely, then up to
+    photo_references - 1 more (most facing first) within photo_reference_angle_deg of it."""
+    order = sorted(candidates, key=lambda v: -facing[v])
+    best = order[0]
+    close = np.cos(np.radians(search.photo_reference_angle_deg))
+    others = [v for v in order[1:] if to_camera[v] @ to_camera[best] >= close]
+    return [best, *others[:max(search.photo_references - 1, 0)]]
+
+
+def _spread(values: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """(L, N) values, (L, N) which to use -> (L,) their standard deviation (NaN where none is used)."""
+    n = use.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(use, values, 0.0).sum(axis=1) / n
+        return np.sqrt(np.where(use, (values - mean[:, None]) ** 2, 0.0).sum(axis=1) / n)
+
+
 def _neighbours(to_camera: np.ndarray, reference: int, max_angle_deg: float) -> list[int]:
     """(C, 3) directions from the face to the cameras -> the views within max_angle_deg of the reference,
     closest first."""
@@ -107,10 +141,29 @@ def _neighbours(to_camera: np.ndarray, reference: int, max_angle_deg: float) -> 
     return sorted(close, key=lambda v: -cosine[v])
 
 
+def _peaks(score: np.ndarray, depth0: np.ndarray, offsets: np.ndarray, step: float, unseen: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(L, D) scores over depths depth0 + offsets -> the best depths (L,) (a parabola through the peak refines
+    within one step), their scores (L,), and whether each peak lies inside the searched depths (both its
+    neighbours searched and seen)."""
+    rows = np.arange(len(score))
+    best = np.argmax(score, axis=1)
+    peak = score[rows, best]
+    b = np.clip(best, 1, score.shape[1] - 2)
+    y0, y1, y2 = score[rows, b - 1], score[rows, b], score[rows, b + 1]
+    inside = (best == b) & (y0 > unseen) & (y2 > unseen) & (peak > unseen)
+    curvature = y0 - 2.0 * y1 + y2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(curvature < 0, 0.5 * (y0 - y2) / curvature, 0.0)
+    shift = np.clip(np.nan_to_num(shift), -0.5, 0.5)
+    return depth0 + offsets[b] + shift * step, peak, inside
+
+
 def _search_frame(points: np.ndarray, pixels: np.ndarray, wanted: np.ndarray, cameras: Sequence[CalibratedCamera],
-                  images: dict[int, np.ndarray], matte: np.ndarray | None, reference: int, neighbours: list[int],
+                  images: dict[int, np.ndarray], mask: np.ndarray | None, reference: int, neighbours: list[int],
                   search: LandmarksConfig, downscale: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One frame: -> (68, 3) points, (68,) refined, (68,) scores."""
+    """One frame: -> (68, 3) points, (68,) refined, (68,) scores. `mask`: (H, W) full-resolution weights in
+    [0, 1] of the reference view's pixels (see _patch_mask)."""
     out, refined = points.copy(), np.zeros(N_LANDMARKS, bool)
     score_out = np.full(N_LANDMARKS, np.nan, np.float32)
     index = np.flatnonzero(wanted)
@@ -141,11 +194,9 @@ def _search_frame(points: np.ndarray, pixels: np.ndarray, wanted: np.ndarray, ca
         patch = on_ray[:, :, None, :] + scale[..., None, None] * in_plane[:, None]  # (L, D, N, 3)
         ref_pixels = ref.project(patch[:, len(offsets) // 2].reshape(-1, 3)).reshape(len(index), 1, -1, 2)
         ref_values = _sample(images[reference], ref_pixels, downscale)  # (L, 1, N)
-        weight = np.ones_like(ref_values) if matte is None else np.nan_to_num(_sample(matte, ref_pixels, 1)) ** 2
+        weight = np.ones_like(ref_values) if mask is None else np.nan_to_num(_sample(mask, ref_pixels, 1)) ** 2
         weight = np.where(np.isfinite(ref_values), weight, 0.0)
-        foreground = np.where(weight > 0.25, ref_values, np.nan)
-        with np.errstate(invalid="ignore"):
-            flat |= ~(np.nanstd(foreground[:, 0], axis=-1) >= MIN_CONTRAST)
+        flat |= ~(_spread(ref_values[:, 0], weight[:, 0] > 0.25) >= MIN_CONTRAST)
         for v in neighbours:
             pixels_v = cameras[v].project(patch.reshape(-1, 3)).reshape(*patch.shape[:-1], 2)
             ncc = _ncc(ref_values, _sample(images[v], pixels_v, downscale), weight)  # (L, D)
@@ -153,23 +204,50 @@ def _search_frame(points: np.ndarray, pixels: np.ndarray, wanted: np.ndarray, ca
             total += np.where(seen, ncc, 0.0)
             counts += seen
     score = np.where(counts > 0, total / np.maximum(counts, 1), unseen)
-    best = np.argmax(score, axis=1)
-    rows = np.arange(len(index))
-    peak = score[rows, best]
-    inside = (best > 0) & (best < len(offsets) - 1)
-    b = np.clip(best, 1, len(offsets) - 2)
-    y0, y1, y2 = score[rows, b - 1], score[rows, b], score[rows, b + 1]
-    curvature = y0 - 2.0 * y1 + y2
-    with np.errstate(invalid="ignore", divide="ignore"):
-        shift = np.where(curvature < 0, 0.5 * (y0 - y2) / curvature, 0.0)
-    shift = np.clip(np.nan_to_num(shift), -0.5, 0.5)
-    depth = depth0 + offsets[b] + shift * (search.photo_step_mm / 1000.0)
+    step = search.photo_step_mm / 1000.0
+    depth, peak, inside = _peaks(score, depth0, offsets, step, unseen)
+    ok = inside & (peak >= search.photo_min_ncc) & ~flat
+    # the inner lips within photo_lip_depth_mm of their outer partners' depth (as just found, or as given)
+    axis = ref.world_2_cam.matrix[2, :3]
+    row_of = {int(landmark): row for row, landmark in enumerate(index)}
+    lips = [(row_of[i], o) for i, o in LIP_PARTNERS if i in row_of]
+    if lips:
+        partner = np.array([centre + depth[row_of[o]] * ray[row_of[o]] if o in row_of and ok[row_of[o]]
+                            else points[o] for _, o in lips])
+        rows = np.array([r for r, _ in lips])
+        z = depths[rows] * (ray[rows] @ axis)[:, None]  # (P, D) along the reference camera's axis
+        z_partner = ((partner - centre) @ axis)[:, None]
+        apart = ~(np.abs(z - z_partner) <= search.photo_lip_depth_mm / 1000.0)  # NaN partner: no depth allowed
+        if apart.any():
+            score[rows] = np.where(apart, unseen, score[rows])
+            depth[rows], peak[rows], inside[rows] = _peaks(score[rows], depth0[rows], offsets, step, unseen)
+            ok[rows] = inside[rows] & (peak[rows] >= search.photo_min_ncc) & ~flat[rows]
     seen = peak > unseen
-    ok = inside & seen & (peak >= search.photo_min_ncc) & ~flat
     out[index[ok]] = centre + depth[ok, None] * ray[ok]
     refined[index[ok]] = True
     score_out[index] = np.where(seen, peak, np.nan)
     return out, refined, score_out
+
+
+def mouth_opening(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(68, 2) one view's landmarks -> (H, W) float32, 1 inside the inner-lip outline (anti-aliased)."""
+    import cv2
+
+    opening = np.zeros((height, width), np.uint8)
+    outline = pixels[INNER_LIPS]
+    if np.isfinite(outline).all():
+        cv2.fillPoly(opening, [np.round(outline * 16).astype(np.int32)], 255, cv2.LINE_AA, shift=4)
+    return opening.astype(np.float32) / 255.0
+
+
+def _patch_mask(matte: np.ndarray | None, pixels: np.ndarray, camera: CalibratedCamera) -> np.ndarray:
+    """The reference view's sample weights: its matte (the head, not the background) times the outside of
+    the mouth opening. The opening shows another surface than the lips around it (teeth, the mouth's inside)
+    and its edge is an occluding one that moves with the view, so a patch across it correlates best at depths
+    inside the mouth: on the 16-camera rig (one reference view) the inner lips' median error went from 4.75 mm
+    triangulated to 7.75 mm unmasked, 5.07 mm masked (4.10 with photo_lip_depth_mm as well)."""
+    outside = 1.0 - mouth_opening(pixels, camera.width, camera.height)
+    return outside if matte is None else outside * matte
 
 
 def photo_depth(points: np.ndarray, pixels: np.ndarray, fitted: np.ndarray, inliers: np.ndarray,
@@ -194,27 +272,42 @@ def photo_depth(points: np.ndarray, pixels: np.ndarray, fitted: np.ndarray, inli
         candidates = [v for v in range(len(cameras)) if fitted[v, k] and np.isfinite(facing[k, v])]
         if not candidates:
             continue
-        reference = max(candidates, key=lambda v: facing[k, v])
-        reference_image = read_gray(reference, k)
-        if reference_image is None:
+        cache: dict[int, np.ndarray | None] = {}
+
+        def image(v: int) -> np.ndarray | None:
+            if v not in cache:
+                cache[v] = read_gray(v, k)
+            return cache[v]
+
+        found = []
+        for reference in _references(candidates, facing[k], to_camera[k], search):
+            if image(reference) is None:
+                continue
+            images = {reference: image(reference)}
+            for v in _neighbours(to_camera[k], reference, search.photo_max_angle_deg):
+                if len(images) > search.photo_max_neighbours:
+                    break
+                if image(v) is not None:
+                    images[v] = image(v)
+            neighbours = [v for v in images if v != reference]
+            if not neighbours:
+                continue
+            wanted = (np.isfinite(points[k]).all(axis=1) & np.isfinite(pixels[reference, k]).all(axis=1)
+                      & inliers[k, :, reference])
+            matte = read_matte(reference, k) if read_matte is not None else None
+            if matte is None:
+                wanted[:CONTOUR] = False
+            mask = _patch_mask(matte, pixels[reference, k], cameras[reference])
+            found.append((reference, *_search_frame(points[k].astype(np.float64), pixels[reference, k], wanted,
+                                                    cameras, images, mask, reference, neighbours, search, downscale)))
+        if not found:
             continue
-        images = {reference: reference_image}
-        for v in _neighbours(to_camera[k], reference, search.photo_max_angle_deg):
-            if len(images) > search.photo_max_neighbours:
-                break
-            image = read_gray(v, k)
-            if image is not None:
-                images[v] = image
-        neighbours = [v for v in images if v != reference]
-        if not neighbours:
-            continue
-        wanted = (np.isfinite(points[k]).all(axis=1) & np.isfinite(pixels[reference, k]).all(axis=1)
-                  & inliers[k, :, reference])
-        matte = read_matte(reference, k) if read_matte is not None else None
-        if matte is None:
-            wanted[:CONTOUR] = False
-        out[k], refined[k], scores[k] = _search_frame(points[k].astype(np.float64), pixels[reference, k], wanted,
-                                                      cameras, images, matte, reference, neighbours, search,
-                                                      downscale)
-        references[k] = reference
+        moved = np.stack([f[2] for f in found])  # (R, 68)
+        moved[1:, :CONTOUR] = False  # the outline each view sees is another line on the face
+        stack = np.stack([f[1] for f in found])
+        refined[k] = moved.any(axis=0)
+        total = (stack * moved[..., None]).sum(axis=0)
+        out[k] = np.where(refined[k][:, None], total / np.maximum(moved.sum(axis=0), 1)[:, None], out[k])
+        scores[k] = found[0][3]
+        references[k] = found[0][0]
     return PhotoDepth(points=out, refined=refined, score=scores, reference=references)
