@@ -145,7 +145,7 @@ def test_photo_consistent_depth_puts_the_points_on_the_photo(root: tuple[Layout,
     layout, _ = root
     seq = SequenceLandmarks.load(layout.landmarks_3d("S1", "SEQ"))
     moved = seq.depth_refined
-    assert moved[:, 17:].mean() > 0.95  # the contour too, on the photo's side of the mattes
+    assert moved[:, 17:].mean() > 0.95
     off_mm = np.abs(seq.points_raw[..., 2])[moved] * 1000
     before_mm = np.abs(seq.points_triangulated[..., 2])[moved] * 1000
     assert np.median(off_mm) < 0.2 and np.median(off_mm) < 0.5 * np.median(before_mm) and off_mm.max() < 1.0

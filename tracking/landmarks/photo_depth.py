@@ -160,7 +160,7 @@ def _peaks(score: np.ndarray, depth0: np.ndarray, offsets: np.ndarray, step: flo
 
 
 def _search_frame(points: np.ndarray, pixels: np.ndarray, wanted: np.ndarray, cameras: Sequence[CalibratedCamera],
-                  images: dict[int, np.ndarray], mask: np.ndarray | None, reference: int, neighbours: list[int],
+                  images: dict[int, np.ndarray], mask: np.ndarray, reference: int, neighbours: list[int],
                   search: LandmarksConfig, downscale: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One frame: -> (68, 3) points, (68,) refined, (68,) scores. `mask`: (H, W) full-resolution weights in
     [0, 1] of the reference view's pixels (see _patch_mask)."""
@@ -194,7 +194,7 @@ def _search_frame(points: np.ndarray, pixels: np.ndarray, wanted: np.ndarray, ca
         patch = on_ray[:, :, None, :] + scale[..., None, None] * in_plane[:, None]  # (L, D, N, 3)
         ref_pixels = ref.project(patch[:, len(offsets) // 2].reshape(-1, 3)).reshape(len(index), 1, -1, 2)
         ref_values = _sample(images[reference], ref_pixels, downscale)  # (L, 1, N)
-        weight = np.ones_like(ref_values) if mask is None else np.nan_to_num(_sample(mask, ref_pixels, 1)) ** 2
+        weight = np.nan_to_num(_sample(mask, ref_pixels, 1)) ** 2
         weight = np.where(np.isfinite(ref_values), weight, 0.0)
         flat |= ~(_spread(ref_values[:, 0], weight[:, 0] > 0.25) >= MIN_CONTRAST)
         for v in neighbours:
