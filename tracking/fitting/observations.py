@@ -13,6 +13,7 @@ from capture.srgb import srgb_to_linear
 from gsdata.layout import Layout
 from tracking.fitting.views import FitView
 from tracking.landmarks.records import CameraLandmarks, SequenceLandmarks
+from tracking.matting.stage import read_alpha
 
 
 JAW_CONTOUR = 17
@@ -107,12 +108,9 @@ class _DatasetReaders:
 
         v = self.views[view]
         path = self.layout.matte(self.subject, self.sequence, v.serial, frame)
-        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
-        if raw is None:
+        alpha = read_alpha(path)
+        if alpha is None:
             return None
-        alpha = raw.astype(np.float32) / (65535.0 if raw.dtype == np.uint16 else 255.0)
-        if alpha.ndim == 3:
-            alpha = alpha[..., -1]
         if alpha.shape != (v.camera.height, v.camera.width):
             raise ObservationError(f"{path}: {alpha.shape[1]}x{alpha.shape[0]} pixels, expected "
                                    f"{v.camera.width}x{v.camera.height} (camera {v.serial})")

@@ -119,6 +119,7 @@ class Landmarks3D(Step):
         from tracking.landmarks.records import CameraLandmarks
         from tracking.landmarks.track2d import FrameUnavailable
         from tracking.landmarks.triangulate import cameras_in_order
+        from tracking.matting.stage import read_alpha
 
         layout, p = ctx.layout, ctx.params
         s, q = ctx.item.subject, ctx.item.sequence
@@ -145,12 +146,8 @@ class Landmarks3D(Step):
                 return None
 
         def read_matte(view: int, frame: int):  # noqa: ANN202
-            path = layout.matte(s, q, serials[view], frame)
-            raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
-            if raw is None or raw.shape[:2] != (cameras[view].height, cameras[view].width):
-                return None
-            alpha = raw.astype("float32") / (65535.0 if raw.dtype == "uint16" else 255.0)
-            return alpha[..., -1] if alpha.ndim == 3 else alpha
+            alpha = read_alpha(layout.matte(s, q, serials[view], frame))
+            return alpha if alpha is not None and alpha.shape == (cameras[view].height, cameras[view].width) else None
 
         result = multiview_landmarks(records, cameras, float(meta["fps"]), p, refit, read_gray, p.downscale,
                                      read_matte)

@@ -29,6 +29,18 @@ def read_rgb(path: Path) -> np.ndarray:
     return np.ascontiguousarray(image[..., ::-1])
 
 
+def read_alpha(path: Path) -> np.ndarray | None:
+    """(H, W) float32 alpha in [0, 1] of a matte PNG (8 or 16 bit, grey or with alpha), None if there is none
+    or it cannot be decoded."""
+    import cv2
+    import numpy as np
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+    if raw is None:
+        return None
+    alpha = raw.astype(np.float32) / (65535.0 if raw.dtype == np.uint16 else 255.0)
+    return alpha[..., -1] if alpha.ndim == 3 else alpha
+
+
 def write_alpha(path: Path, alpha: np.ndarray) -> None:
     """8-bit grayscale PNG of (H, W) alpha in [0, 1]."""
     import cv2
