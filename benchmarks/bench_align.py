@@ -9,7 +9,7 @@ import numpy as np
 from capture.align.config import AlignConfig
 from capture.align.take import align_text
 from capture.prompts import prompt_by_id
-from capture.sim.speech import synthesize
+from gsdata.media.tts import synthesize
 
 PROMPTS = ("SA1", "SA2", "SI263", "SX3")
 

@@ -17,10 +17,9 @@ import time
 from pathlib import Path
 
 
-
 def _recording(out: Path, idle_s: float) -> Path:
-    from capture.sim.config import SynthRigConfig
-    from capture.sim.generate import synth_rig
+    from synth.config import SynthRigConfig
+    from synth.generate import synth_rig
 
     synth_rig(out, SynthRigConfig(cameras=2, sentences=1, idle_s=idle_s, board_poses=2, background_frames=1), jobs=2)
     return out / "recording"
@@ -47,7 +46,7 @@ def _alone(recording: Path, root: Path) -> tuple[float, float]:
 
     from capture.demosaic import linear_to_srgb8
     from capture.drivers import load_frame
-    from capture.ingest.steps import load_corrections
+    from capture.ingest.outputs import load_corrections
     from gsdata.layout import Layout
 
     layout = Layout(root)

@@ -141,7 +141,7 @@ def time_visibility(width: int, height: int, frames: int) -> dict:
 def time_differentiable_head(frames: int) -> dict:
     """Median ms of one forward + backward pass of the differentiable renderer (soft alpha and vertex
     colours) over the synthetic head at 640x440, the tracker's unit of work at full rig resolution."""
-    from capture.sim.head import build_head
+    from synth.head import build_head
     from tracking.render import render
 
     assets = build_head(0).assets

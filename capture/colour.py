@@ -28,9 +28,9 @@ import numpy as np
 from scipy.stats import trim_mean
 from skimage.color import deltaE_ciede2000, rgb2lab
 
-from capture.demosaic import linear_to_srgb8
-from capture.srgb import linear_to_srgb
 from capture.colour_chart import CHART_COLUMNS, CHART_ROWS, macbeth_linear
+from capture.demosaic import linear_to_srgb8
+from gsdata.media.srgb import linear_to_srgb
 
 logger = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from capture.srgb import srgb_to_linear
+from gsdata.media.srgb import srgb_to_linear
 
 # Published sRGB (D65, 8-bit) values of the 24 ColorChecker Classic patches, row by row.
 MACBETH_SRGB8 = (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from capture.srgb import linear_to_srgb
+from gsdata.media.srgb import linear_to_srgb
 
 # OpenCV names Bayer codes after the 2x2 block starting at pixel (1, 1), not (0, 0): data whose
 # top-left photosite is red (RGGB) is COLOR_BayerBG in OpenCV's terms.

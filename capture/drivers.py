@@ -12,7 +12,7 @@ import numpy as np
 
 from capture.demosaic import demosaic
 from capture.raw import RawFormatError, read_raw_bytes
-from capture.srgb import srgb_to_linear
+from gsdata.media.srgb import srgb_to_linear
 
 RAW_SUFFIXES = (".dng", ".raw")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")

@@ -19,7 +19,7 @@ EPILOG = """\
 The canonical flow:
   gsdata synth-rig OUT --cameras 4 --sentences 3 --seed 0
   gsdata ingest OUT/recording --root OUT/data
-  gsdata run all --root OUT/data
+  GSDATA_FLAME_DIR=OUT/flame gsdata run all --root OUT/data    # OUT/flame: the rig's FLAME-format head
   gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
 """
 
@@ -82,7 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
             continue
         stage = load_stage(e.name)
-        p = sub.add_parser(e.name, help=e.help, description=stage.help, parents=[common])
+        p = sub.add_parser(e.name, help=e.help, description=stage.help, parents=[common] if stage.common_options else [])
+        if not stage.common_options:
+            _verbosity(p)
         if stage.add_arguments is not None:
             stage.add_arguments(p)
         add_arguments(p, stage.config)
@@ -114,20 +116,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("steps", nargs="*", help="steps whose outputs (and records) to remove; none: only leftovers")
     p.set_defaults(handler=_clean)
 
-    p = sub.add_parser("rig", help="the capture rig itself: list connected cameras against rig.json")
-    rig_sub = p.add_subparsers(dest="rig_command", metavar="RIG_COMMAND", required=True)
-    q = rig_sub.add_parser("probe", help="list connected USB3 Vision cameras (pyusb) and compare with rig.json")
-    q.add_argument("--rig", type=Path, help="a rig.json (a recording's, or a subject's) to compare with")
-    q.add_argument("--json", action="store_true", help="print the result as JSON")
-    _verbosity(q)
-    q.set_defaults(handler=_rig_probe)
-
-    p = sub.add_parser("eval", help="judge stages against a synthetic rig's ground truth (the only reader of it)",
-                       parents=[common])
-    p.add_argument("--gt", type=Path, required=True, help="the ground_truth folder written by gsdata synth-rig")
-    p.add_argument("--stage", default="all", help="a stage to evaluate, or 'all' (default)")
-    p.add_argument("--json", action="store_true", help="print {stage: {metrics: {...}}} as JSON on stdout")
-    p.set_defaults(handler=_eval)
     return parser
 
 
@@ -158,12 +146,12 @@ def config_sources(args: argparse.Namespace, root: Path | None) -> list[tuple[st
     if root is not None and (Path(root) / "gsdata.toml").exists():
         path = Path(root) / "gsdata.toml"
         sources.append((str(path), load_file(path)))
-    for path in args.config:
+    for path in getattr(args, "config", []):
         sources.append((str(path), load_file(path)))
     return sources
 
 
-def _filter(args: argparse.Namespace) -> ItemFilter:
+def item_filter(args: argparse.Namespace) -> ItemFilter:
     return ItemFilter(_csv(args.subject), _csv(args.sequence), _csv(args.camera))
 
 
@@ -202,7 +190,7 @@ def run_options(args: argparse.Namespace, graph: StepGraph, steps: list[Step],
     executor_config = resolve(ExecutorConfig, sources, "executor", {})
     if args.jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, got {args.jobs}")
-    return RunOptions(target=target, filter=_filter(args), jobs=args.jobs, executor=args.executor,
+    return RunOptions(target=target, filter=item_filter(args), jobs=args.jobs, executor=args.executor,
                       executor_config=executor_config, force=args.force, keep_going=args.keep_going,
                       params=params, plugins=plugins, command=tuple(["gsdata", *sys.argv[1:]]))
 
@@ -246,7 +234,7 @@ def _not_built(args: argparse.Namespace) -> int:
 # -- commands -------------------------------------------------------------------------------------
 def _stage_command(args: argparse.Namespace) -> int:
     stage: Stage = load_stage(args.stage_name)
-    sources = config_sources(args, args.root)
+    sources = config_sources(args, getattr(args, "root", None))
     section = args.stage_name
     config = resolve(stage.config, sources, section, cli_overrides(args))
     if stage.command is not None:
@@ -319,33 +307,6 @@ def _clean(args: argparse.Namespace) -> int:
     steps = [graph.steps[n] for n in args.steps]
     opts = run_options(args, graph, steps, sources, {}, "clean", plugins)
     return clean(args.root, steps, opts, dry_run=args.dry_run)
-
-
-def _rig_probe(args: argparse.Namespace) -> int:
-    import json
-
-    from capture.usb import probe
-    from gsdata.rig import read_rig
-
-    expected = read_rig(args.rig).serials if args.rig else []
-    result = probe(expected)
-    if args.json:
-        print(json.dumps(result.to_json(), indent=2))
-    else:
-        for cam in result.connected:
-            print(f"{cam.serial}  {cam.manufacturer} {cam.product}  (usb {cam.vendor_id:04x}:{cam.product_id:04x}, "
-                  f"bus {cam.bus} address {cam.address})")
-    console.summary(f"gsdata rig probe: {len(result.connected)} USB3 Vision camera(s) connected"
-                    + (f", {len(result.missing)} of rig.json missing ({', '.join(result.missing)})" if result.missing else "")
-                    + (f", {len(result.unexpected)} not in rig.json ({', '.join(result.unexpected)})"
-                       if result.unexpected else ""))
-    return 1 if result.missing else 0
-
-
-def _eval(args: argparse.Namespace) -> int:
-    from gsdata.eval import run_eval
-
-    return run_eval(args.root, args.gt, args.stage, _filter(args), as_json=args.json)
 
 
 if __name__ == "__main__":

@@ -94,7 +94,8 @@ class Progress:
         self._bar = None
         self._tasks: dict[str, int] = {}
         if not quiet() and rich_output() and stderr().is_terminal:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress as RichProgress, TimeElapsedColumn
+            from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
+            from rich.progress import Progress as RichProgress
 
             self._bar = RichProgress("[bold]{task.description}", BarColumn(), MofNCompleteColumn(),
                                      TimeElapsedColumn(), console=stderr(), transient=False)

@@ -34,10 +34,8 @@ class Stage:
     prepare: Callable[[argparse.Namespace, Any], Callable[..., None]] | None = None
     """For DAG stages fed from outside the root (ingest): called with (args, config) before the
     run (it may create the root); returns a callback run under the root lock before planning."""
-    evaluate: Callable[..., dict[str, float | bool]] | None = None
-    """`gsdata eval`: (layout, ground-truth dir, item filter) -> metrics."""
-    eval_name: str = ""
-    """Name of the stage in `gsdata eval --stage` (defaults to `name`)."""
+    common_options: bool = True
+    """The command takes the common options (--root, --jobs, --subject, ...)."""
 
 
 @dataclass(frozen=True)
@@ -48,29 +46,34 @@ class StageEntry:
     help: str
     module: str | None
     issue: str
-    eval_name: str | None = None
+    steps: bool = True
+    """The stage adds steps to the DAG; False for commands (synth-rig, eval, rig) that planning never imports."""
 
 
 STAGES: tuple[StageEntry, ...] = (
-    StageEntry("synth-rig", "generate a synthetic miniature rig recording plus ground truth", "capture.sim.stage",
-               "Synthetic miniature rig"),
+    StageEntry("synth-rig", "generate a synthetic miniature rig recording plus ground truth", "synth.stage",
+               "Synthetic miniature rig", steps=False),
     StageEntry("ingest", "turn a rig recording into the dataset layout (sync, demosaic, colour)",
-               "capture.ingest.stage", "Capture: rig recording ingest with audio-video sync", "ingest"),
+               "capture.ingest.stage", "Capture: rig recording ingest with audio-video sync"),
     StageEntry("calibrate", "ChArUco multi-camera calibration with bundle adjustment", "capture.calibration.stage",
-               "Calibration", "calibration"),
+               "Calibration"),
     StageEntry("align", "align TIMIT prompts to the audio at word and phone level", "capture.align.stage",
-               "TIMIT alignment, trimming, sentence splitting and dataset splits", "align"),
-    StageEntry("matte", "alpha mattes from background plates", "tracking.matting.stage", "Matting and landmarks", "matte"),
+               "TIMIT alignment, trimming, sentence splitting and dataset splits"),
+    StageEntry("matte", "alpha mattes from background plates", "tracking.matting.stage", "Matting and landmarks"),
     StageEntry("landmarks", "68-point landmarks per view, triangulated to 3D", "tracking.landmarks.stage",
-               "Matting and landmarks", "landmarks"),
+               "Matting and landmarks"),
     StageEntry("track", "multi-view FLAME fitting with GaussianAvatars export", "tracking.fitting.stage",
-               "FLAME tracking", "track"),
+               "FLAME tracking"),
     StageEntry("split", "avatar / train / val / test splits", "capture.align.split_stage",
-               "TIMIT alignment, trimming, sentence splitting and dataset splits", "split"),
+               "TIMIT alignment, trimming, sentence splitting and dataset splits"),
     StageEntry("train", "train the Gaussian avatar and the speech model", None,
-               "Training (not filed yet)", "train"),
+               "Gaussian avatar (paper Sec. 4.1) / Speech model (paper Sec. 4.2)"),
     StageEntry("release", "package a versioned release with checksums and a datasheet", None,
-               "Release (not filed yet)", "release"),
+               "Dataset release"),
+    StageEntry("eval", "judge stages against a synthetic rig's ground truth (the only reader of it)",
+               "synth.eval.stage", "Synthetic miniature rig", steps=False),
+    StageEntry("rig", "the capture rig itself: list connected cameras against rig.json", "capture.probe",
+               "Capture: USB3 Vision probe", steps=False),
 )
 
 
@@ -177,7 +180,10 @@ class StepGraph:
 def step_graph(plugins: tuple[str, ...] = ()) -> StepGraph:
     """Steps of every built stage plus those of the plug-in modules."""
     graph = StepGraph()
-    for stage in built_stages():
+    for e in STAGES:
+        if e.module is None or not e.steps:
+            continue
+        stage = load_stage(e.name)
         for step in stage.steps:
             graph.add(step, stage.name)
     for module in plugin_modules(plugins):

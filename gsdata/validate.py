@@ -9,6 +9,7 @@ from pathlib import Path
 from gsdata import console
 from gsdata.schema import violations
 
+
 def expected_kind(rel: str) -> str | None:
     """The schema kind the layout puts at a root-relative path, or None if it names none."""
     parts = rel.split("/")

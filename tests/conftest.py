@@ -9,10 +9,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from slurm_fixture import slurm_cluster  # noqa: E402,F401  (fixture, used by name)
+
 from gsdata.dataset import init_root  # noqa: E402
 from gsdata.layout import Layout  # noqa: E402
 from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig  # noqa: E402
-from slurm_fixture import slurm_cluster  # noqa: E402,F401  (fixture, used by name)
 
 TOY_PLUGIN = "toy_steps"
 
@@ -60,8 +61,8 @@ def read_outputs(layout: Layout) -> dict[str, bytes]:
 @pytest.fixture(scope="session")
 def ci_rig(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The CI rig of the canonical flow: 4 cameras, 3 sentences, every fault (made once per run)."""
-    from capture.sim.config import SynthRigConfig
-    from capture.sim.generate import synth_rig
+    from synth.config import SynthRigConfig
+    from synth.generate import synth_rig
 
     out = tmp_path_factory.mktemp("ci_rig")
     synth_rig(out, SynthRigConfig(cameras=4, sentences=3, seed=0, faults="all"), jobs=2)

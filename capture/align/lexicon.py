@@ -71,7 +71,7 @@ def espeak_to_arpabet(phones: list[str]) -> tuple[str, ...]:
 @cache
 def espeak_pronunciation(word: str, voice: str = "en-us") -> tuple[str, ...]:
     """ARPAbet phones of ``word`` as espeak-ng speaks it."""
-    from capture.sim.speech import synthesize
+    from gsdata.media.tts import synthesize
 
     utterance = synthesize(word, voice=voice)
     phones = espeak_to_arpabet([p.phone for p in utterance.phones if not p.is_pause])

@@ -59,23 +59,23 @@ def _category(prompt_id: str | None) -> str:
 
 def candidates_of(takes: list[tuple[str, dict, dict | None]], exclude_flags: tuple[str, ...]
                   ) -> tuple[list[Candidate], list[Excluded]]:
-    """(sequence, meta.json body, alignment.json body or None) per take -> eligible takes and
+    """(sequence, SequenceMeta, alignment.json body or None) per take -> eligible takes and
     those left out with the reason."""
     eligible: list[Candidate] = []
     excluded: list[Excluded] = []
     for sequence, meta, alignment in sorted(takes, key=lambda t: t[0]):
-        flags = [f for f in meta.get("flags", []) if f in exclude_flags]
+        flags = [f for f in meta.flags if f in exclude_flags]
         if alignment is None:
             excluded.append(Excluded(sequence, "not aligned"))
         elif alignment["mismatch"]["flagged"]:
             excluded.append(Excluded(sequence, f"mismatch: {alignment['mismatch'].get('reason', '')}".rstrip(": ")))
         elif flags:
             excluded.append(Excluded(sequence, f"flagged: {', '.join(flags)}"))
-        elif not meta.get("text"):
+        elif not meta.text:
             excluded.append(Excluded(sequence, "no prompt text"))
         else:
             duration = alignment["speech_offset_s"] - alignment["speech_onset_s"]
-            eligible.append(Candidate(sequence, meta["text"], _category(meta.get("prompt_id")), duration))
+            eligible.append(Candidate(sequence, meta.text, _category(meta.prompt_id), duration))
     return eligible, excluded
 
 

@@ -6,13 +6,6 @@ from capture.align.config import AlignConfig
 from capture.align.steps import ALIGN_STEPS
 from gsdata.registry import Stage
 
-
-def _evaluate(layout, gt, flt):  # noqa: ANN001, ANN202
-    from capture.align.evaluate import evaluate
-
-    return evaluate(layout, gt, flt)
-
-
 STAGE = Stage(name="align", help="Align each take's TIMIT prompt at word and phone level (pocketsphinx, or "
               "espeak-ng + DTW), trim to the speech, flag takes that are not their prompt.",
-              config=AlignConfig, steps=ALIGN_STEPS, evaluate=_evaluate, eval_name="align")
+              config=AlignConfig, steps=ALIGN_STEPS)

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-
+from typing import TYPE_CHECKING
 
 from capture.align.config import AlignConfig, SplitConfig
 from gsdata import schema
 from gsdata.layout import Layout
+from gsdata.records.sequence import SequenceMeta, read_sequence_meta
 from gsdata.step import Item, RunContext, Step
+
+if TYPE_CHECKING:
+    import numpy as np
 
 CODE_VERSION = "1"
 
@@ -31,19 +35,18 @@ def read_speech(path: Path) -> tuple[np.ndarray, int]:
     return data.astype(np.float32), int(rate)
 
 
-def alignment_document(layout: Layout, item: Item, meta: dict, result, config: AlignConfig,  # noqa: ANN001
+def alignment_document(layout: Layout, item: Item, meta: SequenceMeta, result, config: AlignConfig,  # noqa: ANN001
                        duration_s: float) -> dict:
     """The alignment.json body of one take."""
     from capture.align.take import frame_range
 
-    sync = meta.get("sync", {})
     a = result.alignment
     onset, offset = result.onset_s, result.offset_s
-    first, last = frame_range(onset, offset, config.pad_s, meta["fps"], meta["n_frames"],
-                              sync.get("offset_s", 0.0), sync.get("drift_ppm", 0.0))
+    first, last = frame_range(onset, offset, config.pad_s, meta.fps, meta.n_frames,
+                              meta.sync.offset_s if meta.sync else 0.0, meta.sync.drift_ppm if meta.sync else 0.0)
     return {
-        "subject": item.subject, "sequence": item.sequence, "prompt_id": meta.get("prompt_id"),
-        "text": meta.get("text") or "", "method": a.method if a else "none",
+        "subject": item.subject, "sequence": item.sequence, "prompt_id": meta.prompt_id,
+        "text": meta.text or "", "method": a.method if a else "none",
         "phone_set": ("arpabet" if a.method == "pocketsphinx" else "espeak") if a else "none",
         "words": [w.to_json() for w in a.words] if a else [],
         "phones": [p.to_json() for p in a.phones] if a else [],
@@ -78,12 +81,12 @@ class Align(Step):
 
         layout, item, config = ctx.layout, ctx.item, ctx.params
         meta_path = layout.sequence_meta(item.subject, item.sequence)
-        meta = schema.read(meta_path, "sequence-meta")
-        if not meta.get("text"):
+        meta = read_sequence_meta(layout, item.subject, item.sequence)
+        if not meta.text:
             raise ValueError(f"{meta_path}: sequence {item.sequence} has no prompt text to align")
         samples, rate = read_speech(layout.audio_speech(item.subject, item.sequence))
         started = time.perf_counter()
-        result = align_text(samples, rate, meta["text"], config)
+        result = align_text(samples, rate, meta.text, config)
         seconds = time.perf_counter() - started
         duration = samples.size / rate
         doc = alignment_document(layout, item, meta, result, config, duration)
@@ -92,7 +95,7 @@ class Align(Step):
         speech = tuple(Interval("speech", s.start_s, s.end_s) for s in result.speech)
         tiers = {"words": a.words if a else (), "phones": a.phones if a else (), "speech": speech}
         ctx.out(layout.textgrid_file(item.subject, item.sequence)).write_text(textgrid(tiers, duration))
-        warnings = [f"sequence {item.sequence}: speech is not its prompt {meta.get('prompt_id')} "
+        warnings = [f"sequence {item.sequence}: speech is not its prompt {meta.prompt_id} "
                     f"(score {result.verdict.score:.2f}: {result.verdict.reason})"] if result.verdict.flagged else []
         warnings += [f"sequence {item.sequence}: {n}" for n in result.notes if a is not None]
         ctx.report(metrics={"words": len(a.words) if a else 0,
@@ -128,7 +131,7 @@ class Split(Step):
         layout, subject, config = ctx.layout, ctx.item.subject, ctx.params
         takes = []
         for sequence in layout.sequences(subject):
-            meta = schema.read(layout.sequence_meta(subject, sequence), "sequence-meta")
+            meta = read_sequence_meta(layout, subject, sequence)
             path = layout.alignment_file(subject, sequence)
             alignment = schema.read(path, "alignment") if path.exists() else None
             takes.append((sequence, meta, alignment))

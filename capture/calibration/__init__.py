@@ -14,11 +14,10 @@ from typing import Any
 _WHERE = {
     "Board": "board", "BoardLike": "board",
     "Calibration": "calibrate",
-    "CalibratedCamera": "camera",
-    "CalibrationConfig": "config", "DistortionModel": "config",
+    "CalibrationConfig": "config",
     "BoardConfigError": "errors", "CalibrationError": "errors", "DisconnectedCameraError": "errors",
     "TooFewDetectionsError": "errors",
-    "write_cameras_json": "exports", "write_colmap": "exports", "write_nersemble": "exports",
+    "write_colmap": "exports", "write_nersemble": "exports",
     "write_transforms": "exports",
     "write_pictures": "pictures",
 }

@@ -8,14 +8,17 @@ the id CharucoDetector reports.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
-
+from typing import TYPE_CHECKING, Protocol
 
 from capture.calibration.errors import BoardConfigError
 
+if TYPE_CHECKING:
+    import cv2
+    import numpy as np
+
 
 class BoardLike(Protocol):
-    """Anything that describes a ChArUco board with these fields (capture.sim.boards.BoardSpec does)."""
+    """Anything that describes a ChArUco board with these fields (synth.boards.BoardSpec does)."""
 
     squares: tuple[int, int]
     dictionary: str

@@ -20,9 +20,10 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 from scipy.sparse import csr_matrix
 
-from capture.calibration.camera import project_camera_points, rodrigues, rotation_to_rvec
 from capture.calibration.config import CalibrationConfig
 from capture.calibration.loss import robust_cost, weight
+from gsdata.geometry.lens import project_camera_points
+from gsdata.geometry.rotation import rodrigues, rotation_to_rvec
 
 log = logging.getLogger(__name__)
 

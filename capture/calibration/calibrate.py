@@ -18,7 +18,6 @@ import numpy as np
 from capture.calibration import exports
 from capture.calibration.board import Board, BoardLike
 from capture.calibration.bundle import BundleResult, Observations, RigState, bundle_adjust
-from capture.calibration.camera import CalibratedCamera, opencv_pose
 from capture.calibration.config import CalibrationConfig
 from capture.calibration.detect import CameraDetections, Image, detect_all
 from capture.calibration.errors import BoardConfigError, TooFewDetectionsError
@@ -26,6 +25,8 @@ from capture.calibration.extrinsics import build_pose_graph
 from capture.calibration.intrinsics import CameraIntrinsics, calibrate_intrinsics
 from capture.calibration.report import CalibrationReport, CameraReport, residual_percentiles
 from capture.calibration.validate import HeldOut, validate_held_out
+from gsdata.geometry.camera import CalibratedCamera, opencv_pose
+from gsdata.records.cameras import write_cameras_json
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +63,7 @@ class Calibration:
     board: Board
 
     def write_cameras_json(self, path: Path) -> None:
-        exports.write_cameras_json(path, self.cameras, {c.serial: c.rms_px for c in self.report.cameras})
+        write_cameras_json(path, self.cameras, {c.serial: c.rms_px for c in self.report.cameras})
 
     def write_colmap(self, folder: Path, binary: bool = True) -> None:
         exports.write_colmap(folder, self.cameras, binary=binary)

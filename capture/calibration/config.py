@@ -3,61 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
-
 
 from capture.calibration.board import Board
 from capture.calibration.errors import CalibrationError
+from gsdata.geometry.lens import COEFFICIENT_NAMES, DistortionModel
 
 ROBUST_LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
-COEFFICIENT_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
-_CV_FIX = {name: f"CALIB_FIX_{name.upper()}" for name in ("k1", "k2", "k3", "k4", "k5", "k6")}
-"""Radial coefficient -> the name of OpenCV's flag that holds it (OpenCV is imported on use)."""
-
-
-class DistortionModel(Enum):
-    """Lens models, named as schemas/cameras.v1.json names them.
-
-    Internally a camera always carries OpenCV's coefficient vector (k1, k2, p1, p2, k3[, k4, k5, k6]);
-    the model says which entries are free and which are written to cameras.json.
-    """
-
-    NONE = "none"
-    """Pinhole: no coefficients."""
-    RADIAL3 = "radial3"
-    """k1, k2, k3; no tangential terms. Written as [k1, k2, k3]."""
-    OPENCV5 = "opencv5"
-    """k1, k2, p1, p2, k3 (OpenCV's default). Written as all five."""
-    OPENCV8 = "opencv8"
-    """OpenCV's rational model k1, k2, p1, p2, k3, k4, k5, k6. Written as all eight."""
-
-    @property
-    def n_coeffs(self) -> int:
-        """Length of the internal OpenCV coefficient vector."""
-        return 8 if self is DistortionModel.OPENCV8 else 5
-
-    def free(self, fixed: tuple[str, ...]) -> tuple[int, ...]:
-        """Indices of the internal coefficient vector that calibration estimates (``fixed`` names held at 0)."""
-        return tuple(i for i in self.written() if COEFFICIENT_NAMES[i] not in fixed)
-
-    def written(self) -> tuple[int, ...]:
-        """Indices of the internal vector that cameras.json stores for this model, in order."""
-        return {DistortionModel.NONE: (), DistortionModel.RADIAL3: (0, 1, 4),
-                DistortionModel.OPENCV5: (0, 1, 2, 3, 4), DistortionModel.OPENCV8: tuple(range(8))}[self]
-
-    def cv_flags(self, fixed: tuple[str, ...]) -> int:
-        """cv2.calibrateCamera flags that free exactly :meth:`free`."""
-        import cv2
-
-        free = {COEFFICIENT_NAMES[i] for i in self.free(fixed)}
-        flags = cv2.CALIB_RATIONAL_MODEL if self is DistortionModel.OPENCV8 else 0
-        if not {"p1", "p2"} & free:
-            flags |= cv2.CALIB_ZERO_TANGENT_DIST
-        for name, flag_name in _CV_FIX.items():
-            flag = getattr(cv2, flag_name)
-            if name not in free:
-                flags |= flag
-        return flags
 
 
 @dataclass(frozen=True)

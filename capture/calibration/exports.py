@@ -16,10 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.calibration.camera import CalibratedCamera, opencv_pose
-from capture.calibration.config import DistortionModel
-from gsdata import atomic, schema
-from gsdata.pose import Convention, Direction, Pose
+from gsdata import atomic
+from gsdata.geometry.camera import CalibratedCamera, opencv_pose
+from gsdata.geometry.pose import Convention, Direction, Pose
 
 COLMAP_PIXEL_OFFSET = 0.5
 # COLMAP camera model ids (colmap/src/colmap/sensor/models.h).
@@ -28,42 +27,6 @@ COLMAP_MODELS = {"PINHOLE": 1, "OPENCV": 4, "FULL_OPENCV": 6}
 
 class ExportError(ValueError):
     """An export cannot represent the cameras, or a file read back is not what was written."""
-
-
-def write_cameras_json(path: Path, cameras: Mapping[str, CalibratedCamera],
-                       rms_px: Mapping[str, float] | None = None) -> None:
-    """Our cameras.json (schemas/cameras.v1.json): K, distortion, OpenCV world_2_cam in metres."""
-    body = {"units": "m", "convention": "opencv", "direction": "world_2_cam", "cameras": {}}
-    for serial, camera in cameras.items():
-        entry = {"width": camera.width, "height": camera.height, "K": camera.K.tolist(),
-                 "distortion": {"model": camera.model.value, "coeffs": camera.written_coeffs()},
-                 "world_2_cam": camera.world_2_cam.matrix.tolist()}
-        if rms_px is not None and serial in rms_px and math.isfinite(rms_px[serial]):
-            entry["rms_px"] = float(rms_px[serial])
-        body["cameras"][serial] = entry
-    schema.write(Path(path), "cameras", body)
-
-
-def read_cameras_json(path: Path) -> dict[str, CalibratedCamera]:
-    """Read and validate a cameras.json back into CalibratedCameras."""
-    doc = schema.read(Path(path), "cameras")
-    cameras = {}
-    for serial, entry in doc["cameras"].items():
-        try:
-            model = DistortionModel(entry["distortion"]["model"])
-        except ValueError as error:
-            raise ExportError(f"{path}: camera {serial}: distortion model {entry['distortion']['model']!r} "
-                              f"is not one calibration reads") from error
-        coeffs = entry["distortion"]["coeffs"]
-        if len(coeffs) != len(model.written()):
-            raise ExportError(f"{path}: camera {serial}: {model.value} needs {len(model.written())} coefficients, "
-                              f"got {len(coeffs)}")
-        dist = np.zeros(model.n_coeffs)
-        dist[list(model.written())] = coeffs
-        cameras[serial] = CalibratedCamera(width=entry["width"], height=entry["height"], K=np.array(entry["K"]),
-                                           dist=dist, world_2_cam=opencv_pose(np.array(entry["world_2_cam"])),
-                                           model=model)
-    return cameras
 
 
 def _colmap_camera(camera: CalibratedCamera) -> tuple[str, list[float]]:

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from capture.calibration.calibrate import Calibration
+from gsdata.media.image import write_png
 
 _PANEL = (220, 320)
 _BINS = 30
@@ -102,7 +103,6 @@ def write_pictures(calibration: Calibration, folder: Path) -> list[Path]:
     for name, image in (("residual_histograms.png", residual_histograms(calibration)),
                         ("camera_frustums.png", frustum_views(calibration))):
         path = folder / name
-        if not cv2.imwrite(str(path), image):
-            raise OSError(f"{path}: OpenCV could not write the PNG")
+        write_png(path, image[..., ::-1])
         written.append(path)
     return written

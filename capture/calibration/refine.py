@@ -30,7 +30,7 @@ import numpy as np
 from scipy.special import erf
 
 from capture.calibration.board import Board
-from capture.srgb import srgb_to_linear
+from gsdata.media.srgb import srgb_to_linear
 
 ITERATIONS = 15
 """Most Levenberg-Marquardt iterations per view; they stop once no corner moves by 1e-4 px."""

@@ -19,14 +19,16 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-
 from capture.calibration.config import CalibrationConfig
 from capture.calibration.errors import CalibrationError
 from gsdata.layout import Layout
+from gsdata.media.image import write_png
 from gsdata.rig import read_rig
 from gsdata.step import Item, RunContext, Step
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from capture.calibration.calibrate import UsedCorners
 
 CODE_VERSION = "3"
@@ -63,7 +65,6 @@ def read_charuco_images(layout: Layout, subject: str, serials: list[str]) -> dic
     Every camera's list has the same length: one more than the highest frame index any camera has.
     """
     import cv2
-    import numpy as np
     root = layout.capture_dir(subject, "charuco")
     found: dict[str, dict[int, Path]] = {}
     for serial in serials:
@@ -84,14 +85,6 @@ def read_charuco_images(layout: Layout, subject: str, serials: list[str]) -> dic
                 raise CalibrationError(f"{path}: camera {serial}, board frame {frame}: not a readable PNG")
             images[serial][frame] = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     return images
-
-
-def _write_png(path: Path, image: np.ndarray) -> None:
-    import cv2
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise OSError(f"{path}: OpenCV could not encode the picture")
-    path.write_bytes(data.tobytes())
 
 
 def _write_corners(path: Path, corners: Mapping[str, UsedCorners]) -> None:
@@ -144,8 +137,8 @@ class Calibrate(Step):
         _write_corners(ctx.out(corners_file(layout, subject)), calibration.corners)
         pictures = {"residual_histograms": residual_histograms(calibration),
                     "camera_frustums": frustum_views(calibration)}
-        for name, image in pictures.items():
-            _write_png(ctx.out(picture_file(layout, subject, name)), image)
+        for name, bgr in pictures.items():
+            write_png(ctx.out(picture_file(layout, subject, name)), bgr[..., ::-1])
         report = calibration.report
         worst = max(report.cameras, key=lambda c: c.rms_px)
         warnings = [f"camera {c.serial}: no held-out board view to validate it" for c in report.held_out.cameras

@@ -10,11 +10,12 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from capture.calibration.board import Board
-from capture.calibration.camera import CalibratedCamera, rodrigues, rotation_to_rvec
 from capture.calibration.config import CalibrationConfig
 from capture.calibration.detect import Detection
 from capture.calibration.extrinsics import average_poses
 from capture.calibration.intrinsics import obliquity_deg, spans_two_lines
+from gsdata.geometry.camera import CalibratedCamera
+from gsdata.geometry.rotation import rodrigues, rotation_to_rvec
 
 
 @dataclass(frozen=True)

@@ -7,15 +7,14 @@ no image and is invalid in meta.json, so frame indices mean the same instant in 
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 
 from capture.demosaic import linear_to_srgb8
 from capture.drivers import FrameReadError, load_frame
 from capture.ingest.config import IngestConfig
+from capture.ingest.outputs import Encoder, Manifest, load_corrections, write
 from capture.ingest.source import IngestSource
-from capture.ingest.steps import Encoder, Manifest, load_corrections, write
 from capture.recording import read_frames_csv
 from gsdata import schema
 from gsdata.rig import Rig
@@ -41,8 +40,8 @@ def wav_float32(samples: np.ndarray, rate: int) -> bytes:
 
 
 def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
-    from capture.wav import read_wav
     from capture.sync import SyncTolerance, sync_take
+    from gsdata.media.wav import read_wav
 
     layout, subject, sequence, p = ctx.layout, ctx.item.subject, ctx.item.sequence, ctx.params
     p: IngestConfig

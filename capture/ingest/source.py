@@ -8,6 +8,7 @@ name otherwise.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections import Counter
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from pathlib import Path
 from capture.recording import RecordingLayout
 from gsdata import schema
 from gsdata.errors import GsdataError
+from gsdata.layout import Layout
 from gsdata.rig import Rig
 
 
@@ -99,3 +101,14 @@ def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource
         missing = tuple(s for s in rig.serials if s not in seen)
         sources[subject] = IngestSource(subject, rec.root, rig_sha, tuple(entries), missing)
     return rig, sources
+
+
+@functools.lru_cache(maxsize=64)
+def _source(path: str, mtime_ns: int) -> IngestSource:
+    return read_source(Path(path))
+
+
+def source_of(layout: Layout, subject: str) -> IngestSource:
+    """The subject's source.json (what ingest read it from), cached while the file is unchanged."""
+    path = layout.ingest_source(subject)
+    return _source(str(path), path.stat().st_mtime_ns)

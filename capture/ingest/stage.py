@@ -61,13 +61,7 @@ def _write_if_changed(path: Path, kind: str, body: dict) -> None:
     schema.write(path, kind, body)
 
 
-def _evaluate(layout, gt, flt):  # noqa: ANN001, ANN202
-    from capture.ingest.evaluate import evaluate
-
-    return evaluate(layout, gt, flt)
-
 
 STAGE = Stage(name="ingest", help="Turn one rig recording into the dataset layout: audio-video sync, "
               "demosaic, colour correction from the chart, image pyramids, 16 kHz speech, SHA-256 manifest.",
-              config=IngestConfig, steps=STEPS, add_arguments=_arguments, prepare=_prepare, evaluate=_evaluate,
-              eval_name="ingest")
+              config=IngestConfig, steps=STEPS, add_arguments=_arguments, prepare=_prepare)

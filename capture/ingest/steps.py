@@ -7,86 +7,22 @@ invalid in the sequence's meta.json, and the rest of the sequence goes on.
 
 from __future__ import annotations
 
-import datetime as dt
-import functools
-import hashlib
 import json
-import os
 from pathlib import Path
-from typing import Iterable
-
+from typing import TYPE_CHECKING, Iterable
 
 from capture.ingest.config import IngestConfig
-from capture.ingest.source import IngestSource, read_source
+from capture.ingest.outputs import Manifest, load_corrections, write, write_png_frame
+from capture.ingest.source import IngestSource, source_of
 from gsdata import schema
+from gsdata.dataset import now_iso
 from gsdata.layout import Layout
 from gsdata.step import Item, RunContext, Step
 
+if TYPE_CHECKING:
+    import numpy as np
+
 CODE_VERSION = "1"
-
-
-@functools.lru_cache(maxsize=64)
-def _source(path: str, mtime_ns: int) -> IngestSource:
-    return read_source(Path(path))
-
-
-def source_of(layout: Layout, subject: str) -> IngestSource:
-    path = layout.ingest_source(subject)
-    return _source(str(path), path.stat().st_mtime_ns)
-
-
-def _now() -> str:
-    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
-
-
-class Encoder:
-    """Writes one corrected linear frame as the image pyramid, recording every file's checksum."""
-
-    def __init__(self, config: IngestConfig):
-        import cv2
-        self.config = config
-        self.ext = config.image_format
-        self.params = [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality] if self.ext == "jpg" else []
-
-    def encode(self, srgb8: np.ndarray) -> list[tuple[int, bytes]]:
-        """(downscale, encoded bytes) per pyramid level of an (H, W, 3) RGB uint8 frame."""
-        import cv2
-        out = []
-        bgr = cv2.cvtColor(srgb8, cv2.COLOR_RGB2BGR)
-        for ds in self.config.downscales:
-            img = bgr if ds == 1 else cv2.resize(bgr, (bgr.shape[1] // ds, bgr.shape[0] // ds),
-                                                 interpolation=cv2.INTER_AREA)
-            ok, buf = cv2.imencode(f".{self.ext}", img, self.params)
-            if not ok:
-                raise RuntimeError(f"OpenCV could not encode a {self.ext} image")
-            out.append((ds, buf.tobytes()))
-        return out
-
-
-class Manifest:
-    """Files an ingest item wrote, each with SHA-256, size and the raw file it came from."""
-
-    def __init__(self, layout: Layout, source: IngestSource):
-        self.layout = layout
-        self.recording = source.recording
-        self.files: list[dict] = []
-
-    def add(self, final: Path, data: bytes, source: Path, source_sha256: str | None = None) -> None:
-        entry = {"path": self.layout.relative(final), "sha256": hashlib.sha256(data).hexdigest(), "size": len(data),
-                 "source": os.path.relpath(source, self.recording).replace(os.sep, "/")}
-        if source_sha256:
-            entry["source_sha256"] = source_sha256
-        self.files.append(entry)
-
-    def doc(self, subject: str, sequence: str | None) -> dict:
-        return {"subject": subject, "sequence": sequence, "recording": str(self.recording), "updated": _now(),
-                "files": sorted(self.files, key=lambda f: f["path"])}
-
-
-def write(ctx: RunContext, final: Path, data: bytes) -> None:
-    path = ctx.out(final)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(data)
 
 
 def take_inputs(source: IngestSource, take: str, cameras: Iterable[str], audio: bool) -> list[Path]:
@@ -125,7 +61,6 @@ class IngestColour(Step):
         return [layout.colour_calibration_file(item.subject), layout.capture_dir(item.subject, "colorchart")]
 
     def run(self, ctx: RunContext) -> None:
-        import numpy as np
         from capture.colour import calibrate_colours
 
         layout, subject, p = ctx.layout, ctx.item.subject, ctx.params
@@ -139,7 +74,7 @@ class IngestColour(Step):
                 if frame is None or index != 0:
                     continue
                 images[serial] = frame.linear
-                _write_png(ctx, manifest, layout.capture_image(subject, "colorchart", serial, 0), frame.linear, path,
+                write_png_frame(ctx, manifest, layout.capture_image(subject, "colorchart", serial, 0), frame.linear, path,
                            frame.source_sha256)
         if not charts:
             warnings.append("no colour chart take: cameras keep their own colour (identity correction)")
@@ -192,7 +127,7 @@ class IngestCaptures(Step):
                     if frame is None:
                         continue
                     linear = colour.apply(serial, frame.linear)
-                    _write_png(ctx, manifest, layout.capture_image(subject, kind, serial, index), linear, path,
+                    write_png_frame(ctx, manifest, layout.capture_image(subject, kind, serial, index), linear, path,
                                frame.source_sha256)
                     counts[kind] = counts.get(kind, 0) + 1
         ctx.report(metrics={f"{k}_frames": v for k, v in counts.items()}, warnings=warnings,
@@ -259,30 +194,10 @@ class IngestManifest(Step):
             files += report.get("details", {}).get("files", [])
         for take in source.takes_of("sequence"):
             files += schema.read(layout.sequence_manifest(subject, take.sequence), "ingest-manifest")["files"]
-        doc = {"subject": subject, "sequence": None, "recording": str(source.recording), "updated": _now(),
+        doc = {"subject": subject, "sequence": None, "recording": str(source.recording), "updated": now_iso(),
                "files": sorted(files, key=lambda f: f["path"])}
         schema.write(ctx.out(layout.ingest_manifest(subject)), "ingest-manifest", doc, fsync=False)
         ctx.report(metrics={"files": len(files), "bytes": sum(f["size"] for f in files)})
-
-
-class Corrections:
-    """Per-camera colour corrections read from color_calibration.json (identity when absent)."""
-
-    def __init__(self, doc: dict):
-        import numpy as np
-        self.cameras = {s: (np.asarray(c["matrix"], np.float32), np.asarray(c.get("offset", [0, 0, 0]), np.float32))
-                        for s, c in doc.get("cameras", {}).items()}
-
-    def apply(self, serial: str, linear: np.ndarray) -> np.ndarray:
-        import numpy as np
-        if serial not in self.cameras:
-            return linear
-        matrix, offset = self.cameras[serial]
-        return np.clip(linear @ matrix.T + offset, 0.0, 1.0).astype(np.float32)
-
-
-def load_corrections(path: Path) -> Corrections:
-    return Corrections(json.loads(Path(path).read_text()))
 
 
 def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):  # noqa: ANN202
@@ -299,18 +214,6 @@ def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: l
             except FrameReadError as exc:
                 warnings.append(str(exc))
                 yield serial, position, None, path
-
-
-def _write_png(ctx: RunContext, manifest: Manifest, final: Path, linear: np.ndarray, source: Path, source_sha: str) -> None:
-    import cv2
-    from capture.demosaic import linear_to_srgb8
-
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(linear_to_srgb8(linear), cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise RuntimeError(f"OpenCV could not encode {final}")
-    data = buf.tobytes()
-    write(ctx, final, data)
-    manifest.add(final, data, source, source_sha)
 
 
 STEPS = (IngestColour(), IngestCaptures(), IngestSequence(), IngestManifest())

@@ -8,7 +8,7 @@ import pytest
 from capture.align.alignment import AlignmentError
 from capture.align.dtw import align_dtw, banded_dtw, mfcc
 from capture.prompts import prompt_by_id
-from capture.sim.speech import synthesize
+from gsdata.media.tts import synthesize
 
 
 def test_banded_dtw_follows_the_cheap_cells() -> None:

@@ -11,7 +11,7 @@ from capture.align.forced import align_pocketsphinx, to_pcm16
 from capture.align.lexicon import cmu_words, espeak_to_arpabet, out_of_dictionary
 from capture.align.take import align_text, frame_range
 from capture.prompts import prompt_by_id
-from capture.sim.speech import synthesize
+from gsdata.media.tts import synthesize
 
 LEAD_S = 0.5
 

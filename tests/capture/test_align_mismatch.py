@@ -11,7 +11,7 @@ from capture.align.mismatch import MismatchConfig, judge
 from capture.align.take import align_text
 from capture.align.vad import Segment
 from capture.prompts import prompt_by_id
-from capture.sim.speech import synthesize
+from gsdata.media.tts import synthesize
 
 PROMPT = prompt_by_id("SA1")
 

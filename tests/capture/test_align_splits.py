@@ -5,6 +5,7 @@ from __future__ import annotations
 from capture.align.config import SplitConfig
 from capture.align.splits import Candidate, candidates_of, deal, make_splits
 from capture.prompts import load_prompts
+from gsdata.records.sequence import SequenceMeta
 
 
 def _session() -> list[Candidate]:
@@ -45,11 +46,15 @@ def test_splits_are_stratified_disjoint_and_seeded() -> None:
 def test_mismatched_and_flagged_takes_are_excluded() -> None:
     ok = {"flagged": False, "score": 0.2}
     align = lambda m: {"mismatch": m, "speech_onset_s": 0.5, "speech_offset_s": 2.0}  # noqa: E731
+    def meta(sequence: str, prompt_id: str, text: str, flags: tuple[str, ...] = ()) -> SequenceMeta:
+        return SequenceMeta(subject="S1", sequence=sequence, fps=30.0, n_frames=60, cameras=("c0",),
+                            prompt_id=prompt_id, text=text, flags=flags)
+
     takes = [
-        ("A", {"prompt_id": "SA1", "text": "She had your dark suit in greasy wash water all year."}, align(ok)),
-        ("B", {"prompt_id": "SA2", "text": "x y"}, align({"flagged": True, "score": 2.0, "reason": "long pause"})),
-        ("C", {"prompt_id": "SX3", "text": "x y", "flags": ["sync-out-of-tolerance"]}, align(ok)),
-        ("D", {"prompt_id": "SX4", "text": "x y"}, None),
+        ("A", meta("A", "SA1", "She had your dark suit in greasy wash water all year."), align(ok)),
+        ("B", meta("B", "SA2", "x y"), align({"flagged": True, "score": 2.0, "reason": "long pause"})),
+        ("C", meta("C", "SX3", "x y", ("sync-out-of-tolerance",)), align(ok)),
+        ("D", meta("D", "SX4", "x y"), None),
     ]
     eligible, excluded = candidates_of(takes, ("sync-out-of-tolerance",))
     assert [c.sequence for c in eligible] == ["A"] and eligible[0].duration_s == 1.5

@@ -7,7 +7,7 @@ import numpy as np
 from capture.align.splitting import chunks_of, split_recording
 from capture.align.vad import Segment
 from capture.prompts import prompt_by_id
-from capture.sim.speech import synthesize
+from gsdata.media.tts import synthesize
 
 
 def test_chunks_join_short_pauses() -> None:

@@ -14,8 +14,8 @@ from capture.calibration import (
     TooFewDetectionsError,
 )
 from capture.calibration.calibrate import calibrate
-from capture.sim.boards import BoardSpec, render_board_views
-from capture.sim.cameras import rig_cameras
+from synth.boards import BoardSpec, render_board_views
+from synth.cameras import rig_cameras
 
 SPEC = BoardSpec()
 N_POSES = 12

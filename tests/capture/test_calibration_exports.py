@@ -8,19 +8,18 @@ import numpy as np
 import pycolmap
 import pytest
 
-from capture.calibration.camera import CalibratedCamera, opencv_pose
-from capture.calibration.config import DistortionModel
 from capture.calibration.exports import (
-    read_cameras_json,
     read_nersemble,
     read_transforms_world_2_cam,
-    write_cameras_json,
     write_colmap,
     write_nersemble,
     write_transforms,
 )
-from capture.sim.cameras import rig_cameras
 from gsdata import schema
+from gsdata.geometry.camera import CalibratedCamera, opencv_pose
+from gsdata.geometry.lens import DistortionModel
+from gsdata.records.cameras import read_cameras_json, write_cameras_json
+from synth.cameras import rig_cameras
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,10 @@ from capture.calibration.board import Board
 from capture.calibration.detect import detect_camera
 from capture.calibration.refine import linear_gray, refine_corners
 from capture.demosaic import demosaic, linear_to_srgb8
-from capture.sim.boards import BoardSpec, render_board_views
-from capture.sim.cameras import rig_cameras
-from capture.sim.sensor import SensorModel, mosaic_rggb
-from capture.srgb import srgb_to_linear
+from gsdata.media.srgb import srgb_to_linear
+from synth.boards import BoardSpec, render_board_views
+from synth.cameras import rig_cameras
+from synth.sensor import SensorModel, mosaic_rggb
 
 SPEC = BoardSpec()
 SUPERSAMPLE = 16

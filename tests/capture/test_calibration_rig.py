@@ -14,9 +14,9 @@ from capture.calibration import CalibrationConfig, write_pictures
 from capture.calibration.calibrate import calibrate
 from capture.calibration.extrinsics import average_poses
 from capture.demosaic import demosaic
-from capture.sim.boards import BoardSpec, render_board_views
-from capture.sim.cameras import rig_cameras
-from capture.sim.sensor import SensorModel, mosaic_rggb
+from synth.boards import BoardSpec, render_board_views
+from synth.cameras import rig_cameras
+from synth.sensor import SensorModel, mosaic_rggb
 
 log = logging.getLogger(__name__)
 SPEC = BoardSpec()

@@ -11,14 +11,15 @@ import cv2
 import numpy as np
 import pycolmap
 import pytest
-
-from capture.calibration.evaluate import BoardTruth, UsedCornersFile, align_rigid, corner_errors_px
-from capture.calibration.exports import read_cameras_json, read_nersemble, read_transforms_world_2_cam
-from capture.calibration.steps import colmap_dirs, corners_file, nersemble_file, picture_file, report_file
 from conftest import run_cli
+
+from capture.calibration.exports import read_nersemble, read_transforms_world_2_cam
+from capture.calibration.steps import colmap_dirs, corners_file, nersemble_file, picture_file, report_file
 from gsdata import schema
 from gsdata.layout import Layout
+from gsdata.records.cameras import read_cameras_json
 from gsdata.rig import read_rig
+from synth.eval.calibration import BoardTruth, UsedCornersFile, align_rigid, corner_errors_px
 
 BOARD_POSES = 40
 """The synthetic rig's default number of board poses (SynthRigConfig.board_poses)."""
@@ -26,7 +27,7 @@ BOARD_POSES = 40
 
 @pytest.fixture(scope="module")
 def rig(ci_rig: Path) -> Path:
-    from capture.sim.config import SynthRigConfig
+    from synth.config import SynthRigConfig
 
     assert SynthRigConfig().board_poses == BOARD_POSES
     return ci_rig
@@ -156,7 +157,7 @@ def test_an_invalid_board_config_names_the_field(root):
 
 def _moved(cameras, world_from_new: np.ndarray):
     """The same cameras expressed in another world frame (new = inverse(world_from_new) @ world)."""
-    from capture.calibration.camera import CalibratedCamera, opencv_pose
+    from gsdata.geometry.camera import CalibratedCamera, opencv_pose
 
     return {s: CalibratedCamera(c.width, c.height, c.K, c.dist, opencv_pose(c.world_2_cam.matrix @ world_from_new))
             for s, c in cameras.items()}
@@ -164,9 +165,9 @@ def _moved(cameras, world_from_new: np.ndarray):
 
 @pytest.mark.parametrize("n_cameras", [4, 2], ids=["kabsch", "rotations"])
 def test_the_rigid_alignment_undoes_a_change_of_world_frame(n_cameras):
-    from capture.calibration.camera import CalibratedCamera, opencv_pose
-    from capture.calibration.evaluate import camera_errors
-    from capture.sim.cameras import rig_cameras
+    from gsdata.geometry.camera import CalibratedCamera, opencv_pose
+    from synth.cameras import rig_cameras
+    from synth.eval.calibration import camera_errors
 
     truth = {c.serial: CalibratedCamera(c.width, c.height, c.K, c.dist, opencv_pose(c.world_2_cam))
              for c in rig_cameras(n_cameras, seed=0)}

@@ -17,11 +17,11 @@ from capture.colour import (
     grid_symmetries,
     orient_patches,
 )
-from capture.demosaic import demosaic
 from capture.colour_chart import macbeth_linear
-from capture.sim.boards import background_plate, render_colour_charts
-from capture.sim.cameras import rig_cameras
-from capture.sim.sensor import SensorModel, mosaic_rggb
+from capture.demosaic import demosaic
+from synth.boards import background_plate, render_colour_charts
+from synth.cameras import rig_cameras
+from synth.sensor import SensorModel, mosaic_rggb
 
 REFERENCE = macbeth_linear()
 CENTRE_TOLERANCE_PX = 1.5

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from conftest import run_cli
+
 from gsdata import schema
 from gsdata.layout import Layout
 

@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
 from capture.recording import FrameRecord
-from capture.sim.audio import EXPOSURE_LEVEL, TRIGGER_LEVEL, trigger_pulse_train, trigger_times
 from capture.sync import (
     SyncError,
     SyncTolerance,
@@ -20,7 +19,8 @@ from capture.sync import (
     match_camera,
     sync_take,
 )
-from capture.wav import read_wav, write_wav
+from gsdata.media.wav import read_wav, write_wav
+from synth.audio import EXPOSURE_LEVEL, TRIGGER_LEVEL, trigger_pulse_train, trigger_times
 
 SR = 48000
 FPS = 30.0

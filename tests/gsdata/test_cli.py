@@ -3,8 +3,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import run_cli
+
 from gsdata.config import config_fields
 from gsdata.executors import ExecutorConfig
 from gsdata.registry import STAGES, built_stages, missing_stages
@@ -42,15 +42,18 @@ def test_every_config_field_is_documented():
 
 def test_run_all_on_an_empty_root_runs_what_needs_no_recording(tmp_path, monkeypatch):
     """Every DAG stage is built now: `run all` names no missing stage, and on a root without subjects only
-    the subject-free step (the head model tracking fits) has work."""
+    the subject-free step (the head model tracking fits) has work; with no FLAME folder configured it fails
+    saying where to configure one."""
     monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
+    monkeypatch.delenv("GSDATA_FLAME_DIR", raising=False)
     from gsdata.dataset import init_root
 
     init_root(tmp_path / "root")
     rc, out, err = run_cli("run", "all", "--root", str(tmp_path / "root"))
-    assert rc == 0, err
+    assert rc == 1, err
     assert "not built yet" not in err and "flame-model: 1 item(s) to run" in err
-    assert (tmp_path / "root" / "models" / "flame" / "model.json").exists()
+    assert "no FLAME folder configured" in err and "GSDATA_FLAME_DIR" in err
+    assert not (tmp_path / "root" / "models" / "flame" / "model.json").exists()
 
 
 def test_eval_prints_json_of_the_stages_it_could_evaluate(tmp_path, monkeypatch):

@@ -7,8 +7,17 @@ from typing import Literal
 
 import pytest
 
-from gsdata.config import (add_arguments, cli_overrides, config_fields, field_docs, load_file, params_hash,
-                           resolve, runtime_field, to_mapping)
+from gsdata.config import (
+    add_arguments,
+    cli_overrides,
+    config_fields,
+    field_docs,
+    load_file,
+    params_hash,
+    resolve,
+    runtime_field,
+    to_mapping,
+)
 from gsdata.errors import ConfigError
 
 

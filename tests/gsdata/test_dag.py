@@ -6,6 +6,7 @@ import json
 import os
 
 from conftest import read_outputs, run_cli
+
 from gsdata.cli import main
 
 

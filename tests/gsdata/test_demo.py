@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from gsdata.registry import STAGES, load_stage
+from synth.eval import EVALUATORS
 
 
 @pytest.mark.timeout(1800)  # the session's demo fixture is set up here: ~630 s of the whole chain on 2 cores
@@ -15,9 +15,7 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     report = json.loads((out / "report.json").read_text())
     status = {c["name"]: c["status"] for c in report["commands"]}
     assert status == {"synth-rig": "ok", "ingest": "ok", "run": "ok", "eval": "ok"}
-    built_evals = {e.eval_name for e in STAGES if e.module is not None and e.eval_name
-                   and load_stage(e.name).evaluate is not None}
-    assert built_evals <= set(report["eval"]), report["eval"]
+    assert set(EVALUATORS) <= set(report["eval"]), report["eval"]
     ingest = report["eval"]["ingest"]["metrics"]
     assert ingest["drops_found"] == ingest["drops_injected"]
     markdown = (out / "report.md").read_text()

@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import make_toy_root, read_outputs, run_cli
+
 from gsdata.cli import main
 
 GSDATA = str(Path(sys.executable).with_name("gsdata"))

@@ -6,7 +6,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from gsdata.pose import Convention, Direction, Pose, PoseError, quaternion_from_rotation, rotation_from_quaternion
+from gsdata.geometry.pose import (
+    Convention,
+    Direction,
+    Pose,
+    PoseError,
+    quaternion_from_rotation,
+    rotation_from_quaternion,
+)
 
 finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 quaternions = arrays(np.float64, 4, elements=st.floats(-1.0, 1.0)).filter(lambda q: np.linalg.norm(q) > 0.1)

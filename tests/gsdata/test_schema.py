@@ -4,8 +4,8 @@ import json
 from importlib import resources
 
 import pytest
-
 from conftest import run_cli
+
 from gsdata import schema
 from gsdata.errors import SchemaError
 from gsdata.rig import read_rig

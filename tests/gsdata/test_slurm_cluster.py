@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from slurm_cluster import (
     ClusterPathError,
     ClusterPaths,

@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
-from capture.calibration.camera import CalibratedCamera
-from gsdata.pose import Convention, Direction, Pose
+from gsdata.geometry.camera import CalibratedCamera
+from gsdata.geometry.pose import Convention, Direction, Pose
 from tracking.fitting.formats import (
     FlameFileError,
     read_flame_param,

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 import torch
 
-from capture.calibration.camera import CalibratedCamera
-from gsdata.pose import Convention, Direction, Pose
+from gsdata.geometry.camera import CalibratedCamera, pyramid_intrinsics
+from gsdata.geometry.pose import Convention, Direction, Pose
 from tracking.fitting.appearance import initial_lighting, sh_basis, shade
 from tracking.fitting.config import TrackConfig
 from tracking.fitting.fit import SubjectFit
 from tracking.fitting.observations import SequenceObservations
 from tracking.fitting.qa import FrameQA
 from tracking.fitting.run import frontal_camera, shape_frames
-from tracking.fitting.views import make_views, pyramid_intrinsics
+from tracking.fitting.views import make_views
 
 
 def _camera(dist: list[float], yaw_deg: float = 10.0, width: int = 640, height: int = 440) -> CalibratedCamera:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from capture.calibration.camera import CalibratedCamera
-from gsdata.pose import Convention, Direction, Pose
+from gsdata.geometry.camera import CalibratedCamera
+from gsdata.geometry.pose import Convention, Direction, Pose
 from tracking.fitting.appearance import initial_lighting, shade
 from tracking.fitting.config import TrackConfig
 from tracking.fitting.fit import Fitter, FrameParams
@@ -29,7 +29,7 @@ DISTANCE = 0.55
 
 @pytest.fixture(scope="module")
 def head():  # noqa: ANN201
-    from capture.sim.head import build_head
+    from synth.head import build_head
 
     return build_head(0)
 

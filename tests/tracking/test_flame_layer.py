@@ -5,8 +5,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from gsdata.geometry.rotation import rodrigues_torch as rodrigues
 from tracking.flame.layer import FlameLayer
-from tracking.flame.lbs import rodrigues
 from tracking.flame.reference import reference_forward
 
 NAMES = ("shape", "expr", "rotation", "neck_pose", "jaw_pose", "eyes_pose", "translation", "static_offset")

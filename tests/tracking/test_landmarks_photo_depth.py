@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from capture.calibration.camera import CalibratedCamera, opencv_pose
+from gsdata.geometry.camera import CalibratedCamera, opencv_pose
 from tests.tracking.test_landmarks_triangulate import look_at
 from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.multiview import multiview_landmarks

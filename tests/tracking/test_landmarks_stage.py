@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from skimage import data
 
-from capture.calibration.camera import CalibratedCamera, opencv_pose
-from capture.calibration.exports import write_cameras_json
 from gsdata import schema
 from gsdata.dataset import init_root
+from gsdata.geometry.camera import CalibratedCamera, opencv_pose
 from gsdata.layout import Layout
+from gsdata.records.cameras import write_cameras_json
 from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig
 from gsdata.scheduler import RunOptions, run_target
 from tracking.landmarks.detect import detect_face, fit_landmarks, to_gray

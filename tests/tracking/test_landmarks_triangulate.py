@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capture.calibration.camera import CalibratedCamera, opencv_pose
+from gsdata.geometry.camera import CalibratedCamera, opencv_pose
 from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.detect import BoxRelation
 from tracking.landmarks.facing import view_weights

@@ -12,11 +12,12 @@ from tracking.render import (
     BackendUnavailableError,
     RenderInputError,
     clip_from_camera,
+    nearest_edge,
     nvdiffrast_missing,
     rasterize,
     render,
+    zbuffer,
 )
-from tracking.render import nearest_edge, zbuffer
 
 SIGMA, BAND = 0.7, 3.0
 NVDIFFRAST_MISSING = nvdiffrast_missing()
@@ -89,7 +90,7 @@ def one_thread():
 @pytest.fixture(scope="module")
 def head_mesh() -> tuple[torch.Tensor, torch.Tensor]:
     """The synthetic head seen from the front at 0.6 m, OpenCV camera space (float32)."""
-    from capture.sim.head import build_head
+    from synth.head import build_head
 
     assets = build_head(0).assets
     v = torch.tensor(assets.v_template, dtype=torch.float32)

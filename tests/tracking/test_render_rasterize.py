@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from tracking.render import RenderInputError, covered_pixels, rasterize
-from tracking.render import zbuffer
+from tracking.render import RenderInputError, covered_pixels, rasterize, zbuffer
 from tracking.render.rasterize import barycentrics, visible_faces
 from tracking.render.reference import rasterize_reference
 

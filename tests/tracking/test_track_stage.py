@@ -84,6 +84,24 @@ def test_gaussianavatars_export_reads_as_gaussianavatars_does(layout: Layout) ->
     assert (folder / "canonical_flame_param.npz").exists()
 
 
+def test_flame_model_reads_a_synthetic_flame_format_folder_as_it_reads_flame(head, tmp_path: Path,  # noqa: ANN001
+                                                                             monkeypatch) -> None:  # noqa: ANN001
+    from conftest import run_cli
+
+    from gsdata.dataset import init_root
+    from tracking.flame import save_flame_dir
+
+    monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
+    save_flame_dir(head.assets, tmp_path / "flame")
+    root = init_root(tmp_path / "root").root
+    (root / "gsdata.toml").write_text(f'[track]\nflame_dir = "{tmp_path / "flame"}"\nteeth = false\n')
+    rc, out, err = run_cli("run", "flame-model", "--root", str(root))
+    assert rc == 0, err
+    info = json.loads((root / "models" / "flame" / "model.json").read_text())
+    assert info["synthetic"] is True and info["version"] == "synthetic" and str(tmp_path / "flame") in info["source"]
+    assert info["n_vertices"] == head.assets.n_vertices
+
+
 def test_configured_flame_folder_without_embedding_is_refused(head, tmp_path: Path) -> None:  # noqa: ANN001
     from tracking.flame import save_flame_dir
 

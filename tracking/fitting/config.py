@@ -18,7 +18,8 @@ class TrackConfig:
 
     flame_dir: Path | None = None
     """FLAME folder (generic_model.pkl or flame2023.pkl, FLAME_masks.pkl, landmark_embedding.npy); also
-    $GSDATA_FLAME_DIR. Unset: the synthetic FLAME-format head model (CI and the demo), and every output says so."""
+    $GSDATA_FLAME_DIR. Required for tracking. The synthetic rig's head is such a folder (OUT/flame of
+    `gsdata synth-rig OUT`, what CI and the demo use), and every output made with it says so."""
     teeth: bool = True
     """Add GaussianAvatars' teeth (and subdivide them) to a FLAME model that has none."""
     n_shape: int | None = None

@@ -12,14 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from gsdata.pose import rigid_fit
+from gsdata.geometry.pose import rigid_fit
+from gsdata.geometry.rotation import rodrigues_torch as rodrigues
 from tracking.fitting.appearance import initial_lighting, sample_albedo
 from tracking.fitting.config import TrackConfig
 from tracking.fitting.model import HeadModel
 from tracking.fitting.objective import FrameRef, image_terms, landmark_terms
 from tracking.fitting.params import PER_FRAME, FlameSequence
 from tracking.flame import FlameLayer, FlameOutput
-from tracking.flame.lbs import rodrigues
 
 log = logging.getLogger(__name__)
 

@@ -44,9 +44,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from capture.calibration.camera import CalibratedCamera
 from capture.calibration.exports import transform_entry
 from gsdata import atomic
+from gsdata.geometry.camera import CalibratedCamera
+from gsdata.media.image import read_alpha, read_rgb_if_any
 from tracking.fitting.formats import flame_param_arrays, write_canonical_flame_param, write_flame_param
 from tracking.fitting.params import FlameSequence
 from tracking.flame.assets import FLAME_N_EXPR, FLAME_N_SHAPE
@@ -108,25 +109,6 @@ def _remap(image: np.ndarray, maps: tuple[np.ndarray, np.ndarray] | None) -> np.
     return cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
-def _read_image(path: Path) -> np.ndarray | None:
-    """(H, W, 3) uint8 BGR, or None when missing / unreadable."""
-    return cv2.imread(str(path), cv2.IMREAD_COLOR) if Path(path).is_file() else None
-
-
-def _read_alpha(path: Path) -> np.ndarray | None:
-    """(H, W) float32 alpha in [0, 1] from an 8-bit / 16-bit grayscale or RGBA PNG, or None when unreadable."""
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if Path(path).is_file() else None
-    if raw is None:
-        return None
-    if raw.ndim == 3:
-        if raw.shape[2] != 4:
-            raise GaussianAvatarsExportError(f"{path}: matte has {raw.shape[2]} channels, expected 1 or 4 (alpha)")
-        raw = raw[..., 3]
-    if raw.dtype not in (np.uint8, np.uint16):
-        raise GaussianAvatarsExportError(f"{path}: matte dtype {raw.dtype}, expected 8-bit or 16-bit")
-    return raw.astype(np.float32) / float(np.iinfo(raw.dtype).max)
-
-
 def _check_size(path: Path, array: np.ndarray, camera: CalibratedCamera, serial: str) -> None:
     if array.shape[:2] != (camera.height, camera.width):
         raise GaussianAvatarsExportError(f"{path}: {array.shape[1]}x{array.shape[0]} pixels, camera {serial} is "
@@ -134,17 +116,18 @@ def _check_size(path: Path, array: np.ndarray, camera: CalibratedCamera, serial:
 
 
 def _write_image(path: Path, image: np.ndarray) -> None:
+    """An (H, W, 3) RGB image (JPEG or PNG by suffix) or an (H, W) grey one."""
     params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if path.suffix == ".jpg" else []
-    if not cv2.imwrite(str(path), image, params):
+    if not cv2.imwrite(str(path), image[..., ::-1] if image.ndim == 3 else image, params):
         raise OSError(f"OpenCV could not write {path}")
 
 
-def _composite(bgr: np.ndarray, alpha: np.ndarray, background: tuple[float, float, float]) -> np.ndarray:
-    """(H, W, 3) uint8 BGR over an RGB background in [0, 1], mixed in the stored (sRGB) values as
+def _composite(rgb: np.ndarray, alpha: np.ndarray, background: tuple[float, float, float]) -> np.ndarray:
+    """(H, W, 3) uint8 RGB over an RGB background in [0, 1], mixed in the stored (sRGB) values as
     GaussianAvatars composites RGBA images."""
-    bg = np.array(background[::-1], np.float32) * 255.0
+    bg = np.array(background, np.float32) * 255.0
     a = alpha[..., None]
-    return np.round(bgr.astype(np.float32) * a + bg * (1.0 - a)).clip(0, 255).astype(np.uint8)
+    return np.round(rgb.astype(np.float32) * a + bg * (1.0 - a)).clip(0, 255).astype(np.uint8)
 
 
 def _check_inputs(cameras: Mapping[str, CalibratedCamera], sequences: Sequence[ExportSequence], val_camera: str,
@@ -265,10 +248,10 @@ def _write_view(out: Path, t: int, c: int, serial: str, camera: CalibratedCamera
                 maps: tuple[np.ndarray, np.ndarray] | None, image_path: Path, matte_path: Path, image_ext: str,
                 background: tuple[float, float, float] | None) -> str | None:
     """Undistort and write one view's image and mask; the reason it was skipped, or None when written."""
-    image = _read_image(image_path)
+    image = read_rgb_if_any(image_path)
     if image is None:
         return f"image {'unreadable' if Path(image_path).is_file() else 'missing'}: {image_path}"
-    alpha = _read_alpha(matte_path)
+    alpha = read_alpha(matte_path)
     if alpha is None:
         return f"matte {'unreadable' if Path(matte_path).is_file() else 'missing'}: {matte_path}"
     _check_size(Path(image_path), image, camera, serial)

@@ -1,9 +1,9 @@
-"""The head model tracking fits: FLAME from the user's folder, or the synthetic FLAME-format head.
+"""The head model tracking fits: a FLAME-format folder the user configures.
 
 The `flame-model` step copies the configured model (teeth added) into the dataset root once, so every
-tracking item reads the same validated files and records which model it used. With no FLAME folder
-configured it writes the synthetic head's model (the one the synthetic rig renders: its template, bases,
-skeleton and landmark embedding, not any subject's shape or motion), and model.json says so.
+tracking item reads the same validated files and records which model it used. The folder is FLAME (2020
+or 2023) as downloaded, or the synthetic rig's head (`gsdata synth-rig OUT` writes OUT/flame), read the
+same way; a model whose pickle records the version 'synthetic' is marked so in model.json and every report.
 """
 
 from __future__ import annotations
@@ -17,8 +17,11 @@ import numpy as np
 from tracking.flame import FlameAssets, add_teeth, load_flame_dir, save_flame_dir, subdivide_region
 
 MODEL_JSON = "model.json"
-SYNTHETIC_NOTE = ("synthetic FLAME-format head model (no FLAME folder configured): numbers measured with it "
+SYNTHETIC_NOTE = ("synthetic FLAME-format head model (the synthetic rig's): numbers measured with it "
                   "describe the tracker, not FLAME")
+NO_MODEL = ("no FLAME folder configured: set flame_dir in the [track] section of the root's gsdata.toml, or "
+            "$GSDATA_FLAME_DIR, to a FLAME download (generic_model.pkl or flame2023.pkl, FLAME_masks.pkl, "
+            "landmark_embedding.npy) or to the synthetic rig's head model (gsdata synth-rig OUT writes OUT/flame)")
 
 
 class ModelError(ValueError):
@@ -48,18 +51,16 @@ class HeadModel:
 
 
 def prepare_model(flame_dir: Path | None, teeth: bool) -> HeadModel:
-    """Read the configured FLAME folder (teeth added when asked and absent), or build the synthetic model."""
+    """Read the configured FLAME folder (teeth added when asked and absent)."""
     if flame_dir is None:
-        from capture.sim.head import build_head
-
-        assets = build_head(0).assets
-        return HeadModel(assets=assets, version="synthetic", source=SYNTHETIC_NOTE)
+        raise ModelError(NO_MODEL)
     assets = load_flame_dir(flame_dir)
     if assets.landmarks is None:
         raise ModelError(f"{flame_dir}: landmark_embedding.npy is missing; tracking needs the 68-point embedding")
     if teeth and "teeth" not in assets.masks:
         assets = subdivide_region(add_teeth(assets), "teeth")
-    return HeadModel(assets=assets, version=assets.version, source=str(flame_dir))
+    source = f"{flame_dir}: {SYNTHETIC_NOTE}" if assets.version == "synthetic" else str(flame_dir)
+    return HeadModel(assets=assets, version=assets.version, source=source)
 
 
 def write_model(model: HeadModel, folder: Path) -> None:

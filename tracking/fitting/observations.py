@@ -9,12 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capture.srgb import srgb_to_linear
 from gsdata.layout import Layout
+from gsdata.media.image import read_alpha
+from gsdata.media.srgb import srgb_to_linear
 from tracking.fitting.views import FitView
 from tracking.landmarks.records import CameraLandmarks, SequenceLandmarks
-from tracking.matting.stage import read_alpha
-
 
 JAW_CONTOUR = 17
 """iBUG points 0-16: the jaw's outline, which each view sees at a different place on the face."""

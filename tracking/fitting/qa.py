@@ -85,7 +85,7 @@ def overlay_tile(image_linear: np.ndarray, matte: np.ndarray | None, vertices: n
     matte's outline in white, labelled."""
     import cv2
 
-    from capture.srgb import linear_to_srgb
+    from gsdata.media.srgb import linear_to_srgb
 
     verts = torch.from_numpy(vertices)
     normals = vertex_normals(verts, faces)

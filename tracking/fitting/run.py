@@ -11,6 +11,9 @@ import numpy as np
 
 from gsdata import atomic, schema
 from gsdata.layout import Layout
+from gsdata.media.image import encode_png
+from gsdata.records.cameras import read_cameras_json, subject_cameras_in_order
+from gsdata.records.sequence import read_sequence_meta, sequence_cameras
 from gsdata.step import RunContext
 from tracking.fitting.config import TrackConfig
 from tracking.fitting.fit import Fitter, SubjectFit
@@ -25,16 +28,13 @@ MIN_VIEWS = 2
 
 
 def sequence_observations(layout: Layout, s: str, q: str, config: TrackConfig) -> SequenceObservations:
-    from capture.calibration.exports import read_cameras_json
-    from tracking.landmarks.stage import sequence_cameras
-    from tracking.landmarks.triangulate import cameras_in_order
 
-    meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
+    meta = read_sequence_meta(layout, s, q)
     serials = sequence_cameras(layout, s, q)
-    cameras = cameras_in_order(read_cameras_json(layout.cameras_file(s)), serials, str(layout.cameras_file(s)))
+    cameras = subject_cameras_in_order(layout, s, serials)
     views = make_views(list(zip(serials, cameras, strict=True)), config.downscale)
-    valid = {c: meta["frames"][c]["valid"] for c in serials if c in meta["frames"]}
-    return load_observations(layout, s, q, views, valid, int(meta["n_frames"]), config.w_landmark_contour)
+    valid = {c: meta.frames[c].valid for c in serials if c in meta.frames}
+    return load_observations(layout, s, q, views, valid, meta.n_frames, config.w_landmark_contour)
 
 
 def shape_frames(sequences: list[SequenceObservations], count: int) -> list[FrameRef]:
@@ -151,24 +151,12 @@ def _write_sheet(path: Path, obs: SequenceObservations, vertices: np.ndarray, fi
                             f"{view.serial} frame {frame}")
         scale = TILE_WIDTH / tile.shape[1]
         tiles.append(cv2.resize(tile, (TILE_WIDTH, int(round(tile.shape[0] * scale))), interpolation=cv2.INTER_AREA))
-    atomic_png(path, contact_sheet(tiles))
-
-
-def atomic_png(path: Path, rgb: np.ndarray) -> None:
-    import cv2
-
-    ok, data = cv2.imencode(".png", rgb[..., ::-1])
-    if not ok:
-        raise RuntimeError(f"OpenCV could not encode {path}")
-    atomic.write_bytes(path, data.tobytes())
+    atomic.write_bytes(path, encode_png(contact_sheet(tiles), path))
 
 
 def export_subject(ctx: RunContext) -> None:
-    from capture.calibration.exports import read_cameras_json
     from tracking.fitting.formats import read_tracking_npz
     from tracking.fitting.gaussian_avatars import ExportSequence, export_gaussian_avatars
-    from tracking.landmarks.stage import sequence_cameras
-
     layout, config = ctx.layout, ctx.params
     s = ctx.item.subject
     cameras = read_cameras_json(layout.cameras_file(s))

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from gsdata.layout import Layout
+from gsdata.records.sequence import sequence_cameras
 from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 from tracking.fitting.config import TrackConfig
@@ -28,7 +29,7 @@ def _only(params: dict, fields: tuple[str, ...]) -> dict:
 
 class FlameModel(Step):
     name = "flame-model"
-    help = "the head model tracking fits: the configured FLAME folder with teeth, or the synthetic FLAME-format head"
+    help = "the head model tracking fits: the configured FLAME-format folder, teeth added"
     version = CODE_VERSION
     config = TrackConfig
 
@@ -55,7 +56,7 @@ class FlameModel(Step):
 
 
 def configured_flame_dir(params: TrackConfig) -> Path | None:
-    """The FLAME folder: the config's flame_dir, else $GSDATA_FLAME_DIR, else None (the synthetic model)."""
+    """The FLAME folder: the config's flame_dir, else $GSDATA_FLAME_DIR, else None (tracking cannot run)."""
     if params.flame_dir is not None:
         return Path(params.flame_dir)
     env = os.environ.get("GSDATA_FLAME_DIR")
@@ -63,8 +64,6 @@ def configured_flame_dir(params: TrackConfig) -> Path | None:
 
 
 def _sequence_inputs(layout: Layout, s: str, q: str, downscale: int) -> list[Path]:
-    from tracking.landmarks.stage import sequence_cameras
-
     cams = sequence_cameras(layout, s, q)
     return [layout.sequence_meta(s, q), layout.landmarks_3d(s, q),
             *(layout.landmarks_2d(s, q, c) for c in cams),
@@ -141,8 +140,6 @@ class TrackExport(Step):
         return _only(params, EXPORT_FIELDS)
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
-        from tracking.landmarks.stage import sequence_cameras
-
         s = item.subject
         paths = [layout.cameras_file(s), layout.splits_file(s)]
         for q in layout.sequences(s):
@@ -168,15 +165,10 @@ def _progress(ctx: RunContext):  # noqa: ANN202
     return report
 
 
-def _evaluate(layout, gt, flt):  # noqa: ANN001, ANN202
-    from tracking.fitting.evaluate import evaluate
-
-    return evaluate(layout, gt, flt)
-
 
 STEPS = (FlameModel(), TrackSubject(), Track(), TrackExport())
 
 STAGE = Stage(name="track", help="Multi-view FLAME tracking in VHAP's stages: rigid, landmarks, silhouette and "
               "colour with SH lighting; shape once per subject; sequential per-frame tracking and a global "
               "temporal refinement; NeRSemble tracking.npz, GaussianAvatars flame_param and export.",
-              config=TrackConfig, steps=STEPS, evaluate=_evaluate, eval_name="track")
+              config=TrackConfig, steps=STEPS)

@@ -9,29 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from capture.calibration.camera import CalibratedCamera
-
-
-def pyramid_intrinsics(K: np.ndarray, downscale: int) -> np.ndarray:
-    """K of an image shrunk by ``downscale`` with area averaging (ingest's pyramid): pixel i of the small image
-    averages full-resolution pixels [d i, d i + d), so its centre sits at d i + (d - 1) / 2."""
-    small = np.array(K, dtype=np.float64)
-    small[:2, :2] /= downscale
-    small[:2, 2] = (small[:2, 2] - (downscale - 1) / 2.0) / downscale
-    return small
-
-
-def distort(xn: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
-    """OpenCV's lens model on normalised image points. xn: (..., 2); dist: (5,) or (8,) -> (..., 2)."""
-    x, y = xn[..., 0], xn[..., 1]
-    r2 = x * x + y * y
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    if dist.shape[0] == 8:
-        radial = radial / (1 + r2 * (dist[5] + r2 * (dist[6] + r2 * dist[7])))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return torch.stack((xd, yd), dim=-1)
+from gsdata.geometry.camera import CalibratedCamera, pyramid_intrinsics
+from gsdata.geometry.lens import distort_torch
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +43,7 @@ class FitView:
         """World points (..., 3) -> full-resolution distorted pixels (..., 2), as the landmark detector saw."""
         cam = self.to_camera(points)
         xn = cam[..., :2] / cam[..., 2:3].clamp(min=1e-6)
-        xd = distort(xn, self.dist)
+        xd = distort_torch(xn, self.dist)
         return xd * torch.stack((self.K[0, 0], self.K[1, 1])) + torch.stack((self.K[0, 2], self.K[1, 2]))
 
     def undistort_maps(self) -> tuple[np.ndarray, np.ndarray]:

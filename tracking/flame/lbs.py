@@ -12,36 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-_SMALL_ANGLE_SQ = 1e-6
-
-
-def skew(v: torch.Tensor) -> torch.Tensor:
-    """(..., 3) -> (..., 3, 3) cross-product matrices [v]_x."""
-    x, y, z = v.unbind(-1)
-    zero = torch.zeros_like(x)
-    rows = (
-        torch.stack((zero, -z, y), dim=-1),
-        torch.stack((z, zero, -x), dim=-1),
-        torch.stack((-y, x, zero), dim=-1),
-    )
-    return torch.stack(rows, dim=-2)
-
-
-def rodrigues(axis_angle: torch.Tensor) -> torch.Tensor:
-    """(..., 3) axis-angle -> (..., 3, 3) rotation matrices.
-
-    R = I + a(t) K + b(t) K^2 with K = [r]_x unnormalised, a = sin t / t, b = (1 - cos t) / t^2;
-    near t = 0 both come from their Taylor series, which keeps the gradient exact at zero pose.
-    """
-    theta_sq = (axis_angle * axis_angle).sum(-1, keepdim=True)[..., None]
-    small = theta_sq < _SMALL_ANGLE_SQ
-    safe_sq = torch.where(small, torch.ones_like(theta_sq), theta_sq)
-    theta = safe_sq.sqrt()
-    a = torch.where(small, 1.0 - theta_sq / 6.0 + theta_sq * theta_sq / 120.0, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta_sq / 24.0 + theta_sq * theta_sq / 720.0, (1.0 - torch.cos(theta)) / safe_sq)
-    k = skew(axis_angle)
-    eye = torch.eye(3, dtype=axis_angle.dtype, device=axis_angle.device)
-    return eye + a * k + b * (k @ k)
+from gsdata.geometry.rotation import rodrigues_torch
 
 
 def blend_shapes(coeffs: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
@@ -118,7 +89,7 @@ def lbs(
     Joints are regressed from ``v_shaped``, so offsets added before this call move them.
     """
     batch = full_pose.shape[0]
-    rot_mats = rodrigues(full_pose.reshape(batch, -1, 3))
+    rot_mats = rodrigues_torch(full_pose.reshape(batch, -1, 3))
     joints = regress_joints(j_regressor, v_shaped)
     v_posed = v_shaped + blend_shapes(pose_feature(rot_mats), posedirs)
     posed_joints, transforms = rigid_transforms(rot_mats, joints, parents)

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from capture.calibration.camera import CalibratedCamera
+from gsdata.geometry.camera import CalibratedCamera
 
 RIGHT_EYE = slice(36, 42)
 """iBUG points of the subject's right eye (image left in a frontal view)."""

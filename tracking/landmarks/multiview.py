@@ -16,14 +16,21 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from capture.calibration.camera import CalibratedCamera
+from gsdata.geometry.camera import CalibratedCamera
 from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.detect import BoxRelation, FaceBox
 from tracking.landmarks.facing import view_weights
 from tracking.landmarks.models import N_LANDMARKS
 from tracking.landmarks.photo_depth import GrayReader, MatteReader, photo_depth
-from tracking.landmarks.records import (DETECTED, MISSED, PROJECTED, REPROJECTED, TRACKED, CameraLandmarks,
-                                        SequenceLandmarks)
+from tracking.landmarks.records import (
+    DETECTED,
+    MISSED,
+    PROJECTED,
+    REPROJECTED,
+    TRACKED,
+    CameraLandmarks,
+    SequenceLandmarks,
+)
 from tracking.landmarks.smooth import OneEuro, smooth_landmarks
 from tracking.landmarks.triangulate import Triangulation, project, triangulate
 

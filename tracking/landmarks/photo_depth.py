@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capture.calibration.camera import CalibratedCamera
+from gsdata.geometry.camera import CalibratedCamera
 from tracking.landmarks.config import LandmarksConfig
 from tracking.landmarks.facing import directions_to_cameras, facing_cosines
 from tracking.landmarks.models import N_LANDMARKS

@@ -4,13 +4,18 @@ with their inlier views, refits and fills, and smoothed (`landmarks-3d`)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-
-from gsdata import schema
 from gsdata.layout import Layout
+from gsdata.media.image import read_alpha, read_rgb_if_any, write_png
+from gsdata.records.cameras import subject_cameras_in_order
+from gsdata.records.sequence import ImageSize, read_sequence_meta, sequence_cameras
 from gsdata.registry import Stage
-from gsdata.step import Item, RunContext, Step, subject_cameras
+from gsdata.step import Item, RunContext, Step
 from tracking.landmarks.config import LandmarksConfig
+
+if TYPE_CHECKING:
+    import numpy as np
 
 CODE_VERSION = "1"
 MULTIVIEW_VERSION = "2"
@@ -20,6 +25,7 @@ MULTIVIEW_VERSION = "2"
 def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int):  # noqa: ANN202
     import cv2
     import numpy as np
+
     from tracking.landmarks.track2d import FrameUnavailable
 
     def load(k: int) -> np.ndarray:
@@ -31,13 +37,6 @@ def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int): 
             raise FrameUnavailable(f"{path}: unreadable")
         return np.ascontiguousarray(image[..., ::-1])
     return load
-
-
-def sequence_cameras(layout: Layout, s: str, q: str) -> list[str]:
-    """Cameras of the sequence (meta.json) that the subject's rig has, in meta.json's order."""
-    meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
-    rig = set(subject_cameras(layout, s))
-    return [c for c in meta["cameras"] if c in rig]
 
 
 DETECTION_FIELDS = ("models_dir", "downscale", "upsample", "detector_threshold", "max_track_gap", "spread_scale")
@@ -65,16 +64,17 @@ class Landmarks2D(Step):
 
     def run(self, ctx: RunContext) -> None:
         import numpy as np
+
         from tracking.landmarks.models import face_models
         from tracking.landmarks.records import CameraLandmarks
         from tracking.landmarks.track2d import camera_landmarks
 
         layout, p = ctx.layout, ctx.params
         s, q, c = ctx.item.subject, ctx.item.sequence, ctx.item.camera
-        meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
-        n = int(meta["n_frames"])
-        if c in meta["cameras"]:
-            record = camera_landmarks(c, n, _image_loader(layout, s, q, c, p.downscale), meta["frames"][c]["valid"],
+        meta = read_sequence_meta(layout, s, q)
+        n = meta.n_frames
+        if c in meta.cameras:
+            record = camera_landmarks(c, n, _image_loader(layout, s, q, c, p.downscale), meta.frames[c].valid,
                                       face_models(p.models_dir), p, scale=float(p.downscale))
         else:
             record = CameraLandmarks.empty(c, n)
@@ -112,20 +112,18 @@ class Landmarks3D(Step):
 
     def run(self, ctx: RunContext) -> None:
         import cv2
-        from capture.calibration.exports import read_cameras_json
+
         from tracking.landmarks.detect import fit_landmarks, to_gray
         from tracking.landmarks.models import face_models
         from tracking.landmarks.multiview import multiview_landmarks
         from tracking.landmarks.records import CameraLandmarks
         from tracking.landmarks.track2d import FrameUnavailable
-        from tracking.landmarks.triangulate import cameras_in_order
-        from tracking.matting.stage import read_alpha
 
         layout, p = ctx.layout, ctx.params
         s, q = ctx.item.subject, ctx.item.sequence
-        meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
+        meta = read_sequence_meta(layout, s, q)
         serials = sequence_cameras(layout, s, q)
-        cameras = cameras_in_order(read_cameras_json(layout.cameras_file(s)), serials, str(layout.cameras_file(s)))
+        cameras = subject_cameras_in_order(layout, s, serials)
         records = [CameraLandmarks.load(layout.landmarks_2d(s, q, c)) for c in serials]
         models = face_models(p.models_dir)
         loaders = [_image_loader(layout, s, q, c, p.downscale) for c in serials]
@@ -149,14 +147,13 @@ class Landmarks3D(Step):
             alpha = read_alpha(layout.matte(s, q, serials[view], frame))
             return alpha if alpha is not None and alpha.shape == (cameras[view].height, cameras[view].width) else None
 
-        result = multiview_landmarks(records, cameras, float(meta["fps"]), p, refit, read_gray, p.downscale,
+        result = multiview_landmarks(records, cameras, meta.fps, p, refit, read_gray, p.downscale,
                                      read_matte)
         result.landmarks.save(ctx.out(layout.landmarks_3d(s, q)))
         frame = p.sheet_frame if p.sheet_frame is not None else result.landmarks.n_frames // 2
         sheet = _sheet(layout, s, q, serials, result.landmarks, frame)
         sheet_file = sheet_path(layout, s, q)
-        if not cv2.imwrite(str(ctx.out(sheet_file)), sheet[..., ::-1]):
-            raise RuntimeError(f"OpenCV could not write {sheet_file}")
+        write_png(ctx.out(sheet_file), sheet)
         ctx.report(metrics=_metrics(result, records), pictures=[sheet_file],
                    warnings=_warnings(result), details={"sheet_frame": frame, "refitted_views": result.refitted,
                                                         "depth_refined_points": result.depth_refined})
@@ -167,22 +164,22 @@ def sheet_path(layout: Layout, s: str, q: str) -> Path:
 
 
 def _sheet(layout: Layout, s: str, q: str, serials: list[str], landmarks, frame: int) -> np.ndarray:  # noqa: ANN001
-    import cv2
     import numpy as np
+
     from tracking.landmarks.sheet import contact_sheet, draw_tile
 
     tiles = []
     for i, c in enumerate(serials):
         image_path, matte_path = layout.image(s, q, c, frame), layout.matte(s, q, c, frame)
         # a camera that dropped this frame has neither file: draw a blank tile without OpenCV's stderr warning
-        image = cv2.imread(str(image_path), cv2.IMREAD_COLOR) if image_path.is_file() else None
-        matte = cv2.imread(str(matte_path), cv2.IMREAD_UNCHANGED) if matte_path.is_file() else None
+        image = read_rgb_if_any(image_path)
+        alpha = read_alpha(matte_path)
         if image is None:
-            size = schema.read(layout.sequence_meta(s, q), "sequence-meta").get("image_size", {"width": 640, "height": 440})
-            image = np.zeros((size["height"], size["width"], 3), np.uint8)
-        alpha = matte.astype(np.float32) / 255.0 if matte is not None and matte.shape == image.shape[:2] else None
+            size = read_sequence_meta(layout, s, q).image_size or ImageSize(640, 440)
+            image = np.zeros((size.height, size.width, 3), np.uint8)
+        alpha = alpha if alpha is not None and alpha.shape == image.shape[:2] else None
         inlier = landmarks.inliers[frame, :, i]
-        tiles.append(draw_tile(np.ascontiguousarray(image[..., ::-1]), alpha, landmarks.views[i, frame], inlier,
+        tiles.append(draw_tile(image, alpha, landmarks.views[i, frame], inlier,
                                str(landmarks.view_status[i, frame]), c))
     return contact_sheet(tiles)
 
@@ -217,15 +214,10 @@ def _warnings(result) -> list[str]:  # noqa: ANN001
     return [f"{len(missing)} frame(s) have no 3D landmarks: {missing[:20].tolist()}"] if len(missing) else []
 
 
-def _evaluate(layout, gt, flt):  # noqa: ANN001, ANN202
-    from tracking.landmarks.evaluate import evaluate
-
-    return evaluate(layout, gt, flt)
-
 
 STEPS = (Landmarks2D(), Landmarks3D())
 
 STAGE = Stage(name="landmarks", help="68-point iBUG landmarks per view with dlib (per-point confidence, failures "
               "recorded per frame), RANSAC multi-view triangulation with the calibration, refits and fills of "
               "missed views, smoothing that keeps the lips on time.",
-              config=LandmarksConfig, steps=STEPS, evaluate=_evaluate, eval_name="landmarks")
+              config=LandmarksConfig, steps=STEPS)

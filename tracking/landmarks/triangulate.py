@@ -12,12 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
 
-from capture.calibration.camera import CalibratedCamera, project_camera_points
+from gsdata.geometry.camera import CalibratedCamera, project_camera_points
 
 
 class TriangulationError(ValueError):
@@ -146,9 +146,3 @@ def _refine(cameras: Sequence[CalibratedCamera], rt: np.ndarray, xy: np.ndarray,
     return out
 
 
-def cameras_in_order(cameras: Mapping[str, CalibratedCamera], serials: Sequence[str], where: str) -> list[CalibratedCamera]:
-    """The calibrated cameras of `serials`, in that order, or a clear error naming those missing."""
-    missing = [s for s in serials if s not in cameras]
-    if missing:
-        raise TriangulationError(f"{where}: no calibration for camera(s) {', '.join(missing)}")
-    return [cameras[s] for s in serials]

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
-from gsdata import schema
 from gsdata.layout import Layout
+from gsdata.media.image import read_rgb, write_alpha
+from gsdata.records.sequence import read_sequence_meta
 from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 from tracking.matting.config import MatteConfig
@@ -17,37 +17,6 @@ CODE_VERSION = "1"
 def plate_paths(layout: Layout, subject: str, camera: str) -> list[Path]:
     folder = layout.capture_image(subject, "background", camera, 0).parent
     return sorted(folder.glob("*.png")) if folder.is_dir() else []
-
-
-def read_rgb(path: Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB of an image file, or a ValueError naming it."""
-    import cv2
-    import numpy as np
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ValueError(f"{path}: not a readable image")
-    return np.ascontiguousarray(image[..., ::-1])
-
-
-def read_alpha(path: Path) -> np.ndarray | None:
-    """(H, W) float32 alpha in [0, 1] of a matte PNG (8 or 16 bit, grey or with alpha), None if there is none
-    or it cannot be decoded."""
-    import cv2
-    import numpy as np
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
-    if raw is None:
-        return None
-    alpha = raw.astype(np.float32) / (65535.0 if raw.dtype == np.uint16 else 255.0)
-    return alpha[..., -1] if alpha.ndim == 3 else alpha
-
-
-def write_alpha(path: Path, alpha: np.ndarray) -> None:
-    """8-bit grayscale PNG of (H, W) alpha in [0, 1]."""
-    import cv2
-    import numpy as np
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), np.round(np.clip(alpha, 0, 1) * 255).astype(np.uint8)):
-        raise RuntimeError(f"OpenCV could not write {path}")
 
 
 class Matte(Step):
@@ -70,6 +39,7 @@ class Matte(Step):
 
     def run(self, ctx: RunContext) -> None:
         import numpy as np
+
         from tracking.matting.background import BackgroundModel
         from tracking.matting.learned import LearnedMatting
         from tracking.matting.matte import DifferenceMatting
@@ -77,10 +47,10 @@ class Matte(Step):
         layout, p = ctx.layout, ctx.params
         s, q, c = ctx.item.subject, ctx.item.sequence, ctx.item.camera
         _limit_threads(ctx.threads(p.threads))
-        meta = schema.read(layout.sequence_meta(s, q), "sequence-meta")
+        meta = read_sequence_meta(layout, s, q)
         out_dir = ctx.out(layout.mattes_dir(s, q, c))
         out_dir.mkdir(parents=True, exist_ok=True)
-        if c not in meta["cameras"]:
+        if c not in meta.cameras:
             ctx.report(metrics={"frames": 0}, warnings=[f"camera {c} is not in {layout.sequence_meta(s, q)}"])
             return
         plates_found = plate_paths(layout, s, c)
@@ -89,7 +59,7 @@ class Matte(Step):
         background = BackgroundModel.from_plates(plates, where)
         learned = LearnedMatting(p.backend, p.weights, p.device) if p.backend != "background-difference" else None
         difference = DifferenceMatting(background, p)
-        valid = meta["frames"][c]["valid"]
+        valid = meta.frames[c].valid
         warnings, fg, band, flicker = [], [], [], []
         previous = None
         for k, ok in enumerate(valid):
@@ -128,14 +98,9 @@ def _limit_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
-def _evaluate(layout, gt, flt):  # noqa: ANN001, ANN202
-    from tracking.matting.evaluate import evaluate
-
-    return evaluate(layout, gt, flt)
-
 
 STEPS = (Matte(),)
 
 STAGE = Stage(name="matte", help="Alpha mattes from the background plates: a noise- and shadow-aware difference "
               "model, a trimap, pymatting refinement at the boundary, temporal stabilisation (or a learned model).",
-              config=MatteConfig, steps=STEPS, evaluate=_evaluate, eval_name="matte")
+              config=MatteConfig, steps=STEPS)

@@ -60,8 +60,9 @@ import torch
 from tracking.render import nearest_edge
 from tracking.render.checks import RenderInputError, require_positive_int, require_shape
 from tracking.render.gather import take
-from tracking.render.rasterize import GUARD_BAND_PX, Fragments, check_intrinsics, check_mesh, rasterize, to_raster
+from tracking.render.rasterize import Fragments, check_intrinsics, check_mesh, rasterize, to_raster
 from tracking.render.shade import interpolate
+from tracking.render.snapping import GUARD_BAND_PX
 
 PIXEL_CENTER = 0.0
 """OpenCV's convention: integer image coordinates are pixel centres (a K from cv2.calibrateCamera)."""

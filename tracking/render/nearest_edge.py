@@ -16,6 +16,7 @@ import numpy as np
 
 from tracking.render import jit
 
+
 def available() -> bool:
     """Whether the compiled search can run here (numba importable)."""
     return jit.available()

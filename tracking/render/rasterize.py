@@ -44,16 +44,14 @@ from functools import cached_property
 
 import torch
 
+from tracking.render import zbuffer
 from tracking.render.checks import RenderInputError, require_positive_int, require_shape
 from tracking.render.gather import take
+from tracking.render.snapping import GUARD_BAND_PX, HALF_SUBPIXEL, SUBPIXEL
 
-SUBPIXEL_BITS = 8
-SUBPIXEL = 1 << SUBPIXEL_BITS
-GUARD_BAND_PX = float(1 << 21)
 DEFAULT_CHUNK_PIXELS = 1 << 18
 _BARY_CHUNK = 1 << 18
 
-HALF_SUBPIXEL = SUBPIXEL // 2
 _FACE_MASK = (1 << 31) - 1
 _I64_MAX = torch.iinfo(torch.int64).max
 _I64_MIN = torch.iinfo(torch.int64).min
@@ -418,8 +416,6 @@ def visible_faces(
     numba search of tracking/render/zbuffer.py (identical results, several times faster); None = when
     numba is installed, False = this module's tensor code (the reference).
     """
-    from tracking.render import zbuffer  # it reads this module's constants
-
     require_positive_int(where, "chunk_pixels", chunk_pixels)
     if compiled is None:
         compiled = zbuffer.available()

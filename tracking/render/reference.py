@@ -10,13 +10,12 @@ from __future__ import annotations
 import torch
 
 from tracking.render.rasterize import (
-    GUARD_BAND_PX,
-    SUBPIXEL,
     Fragments,
     barycentrics,
     check_intrinsics,
     to_raster,
 )
+from tracking.render.snapping import GUARD_BAND_PX, SUBPIXEL
 
 
 def _owns(dx: int, dy: int) -> bool:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from tracking.render import jit
-from tracking.render.rasterize import GUARD_BAND_PX, SUBPIXEL
-from tracking.render.rasterize import HALF_SUBPIXEL as HALF
+from tracking.render.snapping import GUARD_BAND_PX, SUBPIXEL
+from tracking.render.snapping import HALF_SUBPIXEL as HALF
 
 
 def available() -> bool:

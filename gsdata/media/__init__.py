@@ -1,0 +1,1 @@
+"""What every stage shares about media: sRGB transfer, WAV files, image / matte / PNG files, espeak-ng speech."""

@@ -1,0 +1,44 @@
+"""The synthetic rig's config (`gsdata synth-rig` flags)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True)
+class SynthRigConfig:
+    """What to film: how many subjects, cameras and sentences, at what size, with which faults."""
+
+    subjects: int = 1
+    """Subjects to record (each gets its own identity shape and takes)."""
+    cameras: int = 4
+    """Cameras on the arc (the paper's rig has 16)."""
+    sentences: int = 3
+    """TIMIT prompts each subject reads (SA1, SA2 first, then seeded SX / SI picks)."""
+    width: int = 640
+    """Image width in pixels (the paper's rig: 3208)."""
+    height: int = 440
+    """Image height in pixels (the paper's rig: 2200)."""
+    fps: float = 30.0
+    """Camera trigger rate."""
+    exposure_ms: float = 3.0
+    """Exposure time per frame."""
+    seed: int = 0
+    """Everything random derives from it: the same seed gives the same bytes."""
+    faults: str = "none"
+    """'all', 'none', or a comma list of dropped-frame, av-sync, truncated-file, mismatched-take,
+    missing-camera."""
+    raw_format: Literal["dng", "raw"] = "dng"
+    """Raw frame files: Adobe DNG (rawpy reads them) or the documented GSRAW layout."""
+    supersample: int = 2
+    """Antialiasing: subpixels per pixel side when rendering the head."""
+    board_poses: int = 40
+    """ChArUco board poses in the calibration take (40 spread over the shared volume keep the
+    calibration's focal error under 0.1%; see the calibration issue notes)."""
+    background_frames: int = 3
+    """Frames of the empty rig in the background take."""
+    idle_s: float = 0.5
+    """Silent frames before and after each sentence."""
+    voice: str = "en-us"
+    """espeak-ng voice the subjects speak with."""
