@@ -14,7 +14,7 @@ SUBJECT ?=
 VERSION ?= v1
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test bench train release clean system-deps
+.PHONY: setup demo test lint bench train release clean system-deps
 
 setup: $(VENV)/.synced
 
@@ -33,7 +33,10 @@ $(VENV)/.synced: pyproject.toml uv.lock | $(UV)
 demo: setup
 	$(VENV)/bin/python -m gsdata.demo --out $(OUT) --cameras $(CAMERAS) --sentences $(SENTENCES)
 
-test: setup
+lint: setup
+	$(VENV)/bin/ruff check .
+
+test: lint
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 bench: setup

@@ -36,7 +36,8 @@ def _ingest(recording: Path, root: Path, force: bool = False) -> tuple[float, in
         raise RuntimeError(f"ingest failed: {proc.stderr.read().decode()}")
     import json
 
-    seconds = sum(json.loads(p.read_text())["duration_s"] for p in (root / "reports" / "ingest-sequence").glob("*.json"))
+    reports = (root / "reports" / "ingest-sequence").glob("*.json")
+    seconds = sum(json.loads(p.read_text())["duration_s"] for p in reports)
     return seconds, usage.ru_maxrss * 1024
 
 

@@ -78,7 +78,7 @@ def elapsed_ms(call) -> float:
     return (time.perf_counter() - start) * 1e3
 
 
-def sphere_scene(width: int, height: int, frames: int):  # noqa: ANN201
+def sphere_scene(width: int, height: int, frames: int):
     """The benchmark sphere, its uv, intrinsics filling 80% of the image height, and frames + 1 poses turning
     it about y: (verts, faces, uv, K, poses)."""
     verts, faces, uv = uv_sphere(59, 85)

@@ -57,7 +57,7 @@ def load_frame(path: Path) -> LoadedFrame:
                          f"{', '.join(RAW_SUFFIXES + IMAGE_SUFFIXES)} or a video")
 
 
-def video_frames(path: Path):  # noqa: ANN201 - iterator of LoadedFrame
+def video_frames(path: Path):
     """Every frame of a per-camera video file, in order (PyAV)."""
     import av
 

@@ -31,7 +31,8 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
             print(f"{cam.serial}  {cam.manufacturer} {cam.product}  (usb {cam.vendor_id:04x}:{cam.product_id:04x}, "
                   f"bus {cam.bus} address {cam.address})")
     console.summary(f"gsdata rig probe: {len(result.connected)} USB3 Vision camera(s) connected"
-                    + (f", {len(result.missing)} of rig.json missing ({', '.join(result.missing)})" if result.missing else "")
+                    + (f", {len(result.missing)} of rig.json missing ({', '.join(result.missing)})"
+                       if result.missing else "")
                     + (f", {len(result.unexpected)} not in rig.json ({', '.join(result.unexpected)})"
                        if result.unexpected else ""))
     return 1 if result.missing else 0

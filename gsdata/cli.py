@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from gsdata import __version__, console
 from gsdata.config import add_arguments, cli_overrides, load_file, resolve
@@ -82,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
             continue
         stage = load_stage(e.name)
-        p = sub.add_parser(e.name, help=e.help, description=stage.help, parents=[common] if stage.common_options else [])
+        p = sub.add_parser(e.name, help=e.help, description=stage.help,
+                           parents=[common] if stage.common_options else [])
         if not stage.common_options:
             _verbosity(p)
         if stage.add_arguments is not None:

@@ -220,7 +220,8 @@ def override(config: Any, changes: dict[str, Any], source: str) -> Any:
                 f"{source}: unknown key {key!r} for {type(config).__name__}; "
                 f"known keys: {', '.join(sorted(known))}"
             )
-    values = {k: v if dataclasses.is_dataclass(v) else coerce(known[k].type, v, f"{source}.{k}") for k, v in flat.items()}
+    values = {k: v if dataclasses.is_dataclass(v) else coerce(known[k].type, v, f"{source}.{k}")
+              for k, v in flat.items()}
     return dataclasses.replace(config, **values)
 
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 
 _state = {"verbosity": 0}
 
@@ -45,7 +45,7 @@ class _Handler(logging.Handler):
             try:
                 sys.stderr.write(self.format(record) + "\n")
                 sys.stderr.flush()
-            except Exception:  # noqa: BLE001 - logging must never raise
+            except Exception:
                 self.handleError(record)
             return
         if self._rich is None:
@@ -56,7 +56,7 @@ class _Handler(logging.Handler):
         self._rich.handle(record)
 
 
-def stderr():  # noqa: ANN201 - rich.console.Console, imported lazily
+def stderr():
     from rich.console import Console
 
     if "console" not in _state:

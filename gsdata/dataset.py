@@ -11,7 +11,7 @@ from gsdata.layout import FORMAT_VERSION, Layout
 
 
 def now_iso() -> str:
-    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
 
 
 def init_root(path: Path, description: str = "") -> Layout:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import os
 import stat as statmod
-from typing import Callable
+from collections.abc import Callable
 
 _CHUNK = 1 << 20
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from gsdata.errors import GsdataError, NotBuiltError
 from gsdata.step import Step

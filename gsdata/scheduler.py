@@ -16,9 +16,10 @@ import logging
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from gsdata import __version__, atomic, console, schema
 from gsdata.config import dump_toml, to_mapping
@@ -96,7 +97,7 @@ def save_run_record(layout: Layout, run_id: str, steps: list[Step], opts: RunOpt
     sections["executor"] = to_mapping(opts.executor_config)
     atomic.write_text(run_dir / "config.toml", dump_toml(sections), fsync=False)
     schema.write(run_dir / "run.json", "run", {
-        "run_id": run_id, "started": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "run_id": run_id, "started": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "command": list(opts.command) or ["gsdata", *sys.argv[1:]], "gsdata_version": __version__,
         "target": opts.target, "executor": opts.executor, "jobs": max(1, opts.jobs),
     }, fsync=False)

@@ -117,7 +117,8 @@ def read(path: Path, kind: str) -> dict[str, Any]:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise SchemaError(str(path), [("", f"not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}")]) from exc
+        problem = f"not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}"
+        raise SchemaError(str(path), [("", problem)]) from exc
     validate(doc, path, expect=kind)
     return doc
 

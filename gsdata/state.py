@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 from gsdata.errors import GsdataError
 from gsdata.fingerprint import Stat
@@ -210,7 +210,7 @@ class ItemRecord:
     params_hash = property(lambda self: self._row[12])
     inputs_sig = property(lambda self: self._row[13])
 
-    def _parsed(self, index: int, parse) -> dict:  # noqa: ANN001
+    def _parsed(self, index: int, parse) -> dict:
         if self._cache is None:
             self._cache = {}
         if index not in self._cache:

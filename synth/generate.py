@@ -159,7 +159,7 @@ FLAME_FOLDER = "flame"
 """OUT/flame: the head's FLAME-format model, the folder tracking's flame_dir points at (as at a FLAME download)."""
 
 
-def write_model_folder(head, folder: Path) -> Path:  # noqa: ANN001
+def write_model_folder(head, folder: Path) -> Path:
     """The head's model alone (FLAME pickle, masks, landmark embedding: no texture, no motion), a folder the
     pipeline reads exactly as it reads FLAME; the pickle records its version as 'synthetic'."""
     from tracking.flame import save_flame_dir
@@ -186,7 +186,7 @@ def _check(config: SynthRigConfig) -> None:
         raise GsdataError("synth-rig: " + "; ".join(problems))
 
 
-def _perform(take: TakePlan, config: SynthRigConfig, head, shape: np.ndarray):  # noqa: ANN001, ANN202
+def _perform(take: TakePlan, config: SynthRigConfig, head, shape: np.ndarray):
     """The subject says the take's sentence: audio, motion, FLAME vertices and landmarks."""
     import torch
 
@@ -237,7 +237,7 @@ def _audio(speech: np.ndarray, take: TakePlan, n_frames: int, config: SynthRigCo
 
 
 def _capture_images(take: TakePlan, config: SynthRigConfig, spec, cameras, plates,
-                    boards: list) -> dict[str, list[np.ndarray]]:  # noqa: ANN001
+                    boards: list) -> dict[str, list[np.ndarray]]:
     """Scene-linear frames per camera for a calibration take (before each camera's response)."""
     from synth.boards import render_board_views, render_colour_charts
 
@@ -291,7 +291,7 @@ class _Filming:
 
 
 def _write_truth(truth: TruthLayout, plan: SessionPlan, cameras, responses, takes: dict, results, shapes,
-                 config: SynthRigConfig) -> None:  # noqa: ANN001
+                 config: SynthRigConfig) -> None:
     schema.write(truth.cameras, "cameras", {
         "units": "m", "convention": "opencv", "direction": "world_2_cam",
         "cameras": {c.serial: {"width": c.width, "height": c.height, "K": c.K.tolist(),
@@ -341,7 +341,7 @@ def _write_truth(truth: TruthLayout, plan: SessionPlan, cameras, responses, take
                                      "spoken_id": t.spoken.id if t.spoken else None} for t in plan.takes]})
 
 
-def _write_board_truth(truth: TruthLayout, capture, spec) -> None:  # noqa: ANN001
+def _write_board_truth(truth: TruthLayout, capture, spec) -> None:
     """Board spec, poses, and the true corners of every view (noise-free: the detector's error
     on the recorded frames is what calibration has to live with)."""
     if capture is None:
@@ -359,7 +359,7 @@ def _write_board_truth(truth: TruthLayout, capture, spec) -> None:  # noqa: ANN0
     )
 
 
-def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: SynthRigConfig, takes: dict) -> None:  # noqa: ANN001
+def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: SynthRigConfig, takes: dict) -> None:
     from gsdata.media.wav import write_wav
 
     for name, t in takes.items():
@@ -367,7 +367,8 @@ def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: S
     rig = Rig(name=f"gsdata synthetic rig ({len(cameras)} cameras)", fps=config.fps, exposure_ms=config.exposure_ms,
               cameras=tuple(RigCamera(serial=c.serial, width=c.width, height=c.height, bayer_pattern="RGGB",
                                       bit_depth=12, model="gsdata-sim") for c in cameras),
-              sample_rate=SAMPLE_RATE, channels=(AudioChannel(0, "speech", "lavalier"), AudioChannel(1, "sync", "trigger")))
+              sample_rate=SAMPLE_RATE, channels=(AudioChannel(0, "speech", "lavalier"), AudioChannel(1, "sync",
+                                                                                                     "trigger")))
     write_rig(rec.rig_file, rig)
     entries = []
     for take in plan.takes:

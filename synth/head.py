@@ -92,7 +92,7 @@ class SyntheticHead:
         image = self._clipped_texture.copy()
         boxes = [(k, box) for k in np.flatnonzero(expr > 0) if (box := self._wrinkle_boxes[k]) is not None]
         # a wrinkle map is zero outside its box, so only the boxes change (and need clipping)
-        for k, (r0, r1, c0, c1) in boxes:
+        for _, (r0, r1, c0, c1) in boxes:
             image[r0:r1, c0:c1] = self.texture[r0:r1, c0:c1]
         for k, (r0, r1, c0, c1) in boxes:
             image[r0:r1, c0:c1] += expr[k] * self.wrinkles[k, r0:r1, c0:c1]

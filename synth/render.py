@@ -77,7 +77,7 @@ class CameraTakeResult:
 
 
 @functools.lru_cache(maxsize=2)
-def _head(head_dir: str):  # noqa: ANN202 - SyntheticHead, imported lazily in workers
+def _head(head_dir: str):
     from synth.head import read_head
 
     return read_head(Path(head_dir))
@@ -117,7 +117,7 @@ class _MeshTensors:
 
 
 @functools.lru_cache(maxsize=2)
-def _mesh_tensors(head) -> _MeshTensors:  # noqa: ANN001 - SyntheticHead
+def _mesh_tensors(head) -> _MeshTensors:
     """The head's topology and uv as tensors, built once per head rather than once per frame."""
     faces = torch.from_numpy(head.assets.f.astype(np.int64))
     uv = torch.from_numpy(np.stack([head.uv[:, 0], 1.0 - head.uv[:, 1]], axis=1).astype(np.float32))

@@ -9,11 +9,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from slurm_fixture import slurm_cluster  # noqa: E402,F401  (fixture, used by name)
+from slurm_fixture import slurm_cluster  # noqa: F401  (fixture, used by name)
 
-from gsdata.dataset import init_root  # noqa: E402
-from gsdata.layout import Layout  # noqa: E402
-from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig  # noqa: E402
+from gsdata.dataset import init_root
+from gsdata.layout import Layout
+from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig
 
 TOY_PLUGIN = "toy_steps"
 

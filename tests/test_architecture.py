@@ -60,13 +60,13 @@ def _floor(module: str) -> int:
     return FLOORS[module.split(".")[0]]
 
 
-def test_imports_only_go_down_a_floor(graph) -> None:  # noqa: ANN001
+def test_imports_only_go_down_a_floor(graph) -> None:
     up = [f"{m}:{line} imports {t} (floor {_floor(t)} above {_floor(m)})"
           for m, edges in graph.items() for t, line in edges if _floor(t) > _floor(m)]
     assert not up, "\n".join(up)
 
 
-def test_no_pipeline_module_imports_the_synthetic_rig(graph) -> None:  # noqa: ANN001
+def test_no_pipeline_module_imports_the_synthetic_rig(graph) -> None:
     leaks = [f"{m}:{line} imports {t}" for m, edges in graph.items() for t, line in edges
              if t.split(".")[0] == "synth" and m.split(".")[0] != "synth"]
     assert not leaks, "\n".join(leaks)
@@ -96,7 +96,7 @@ def find_cycle(graph: dict[str, list[tuple[str, int]]]) -> list[str] | None:
     return None
 
 
-def test_there_is_no_import_circle(graph) -> None:  # noqa: ANN001
+def test_there_is_no_import_circle(graph) -> None:
     cycle = find_cycle(graph)
     assert cycle is None, " -> ".join(cycle or [])
 

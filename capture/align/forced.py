@@ -41,7 +41,7 @@ WIDE_BEAMS = Beams(1e-80, 1e-60)
 
 
 @cache
-def _decoder(beams: Beams):  # noqa: ANN202
+def _decoder(beams: Beams):
     from pocketsphinx import Decoder
 
     model = model_dir()
@@ -61,7 +61,7 @@ def to_pcm16(samples: np.ndarray) -> bytes:
     return ints.astype("<i2").tobytes()
 
 
-def _search(decoder, pcm: bytes, text: str) -> bool:  # noqa: ANN001
+def _search(decoder, pcm: bytes, text: str) -> bool:
     """Run both passes; False when the word pass does not reach the end of the prompt."""
     decoder.set_align_text(text)
     decoder.start_utt()
@@ -80,7 +80,7 @@ def _search(decoder, pcm: bytes, text: str) -> bool:  # noqa: ANN001
     return True
 
 
-def _intervals(decoder, words: tuple[str, ...]) -> Alignment:  # noqa: ANN001
+def _intervals(decoder, words: tuple[str, ...]) -> Alignment:
     alignment = decoder.get_alignment()
     timed_words, phones, pauses = [], [], []
     for entry in alignment:

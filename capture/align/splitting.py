@@ -13,7 +13,7 @@ boundaries are its alignment's first word onset and last word offset.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -69,12 +69,13 @@ def split_recording(samples: np.ndarray, sample_rate: int, prompts: list[Prompt]
     if not chunks:
         return []
 
-    @lru_cache(maxsize=None)
+    @cache
     def fit(i: int, k: int, j: int) -> tuple[float, Alignment | None]:
         """Relative warp cost of chunks[i:k] against prompt j, and the alignment."""
         prompt = prompts[j]
         try:
-            a = align_dtw(samples, sample_rate, prompt.text, prompt.words, (chunks[i].start_s, chunks[k - 1].end_s), dtw)
+            a = align_dtw(samples, sample_rate, prompt.text, prompt.words, (chunks[i].start_s, chunks[k - 1].end_s),
+                          dtw)
         except AlignmentError:
             return float("inf"), None
         return float(a.cost), a

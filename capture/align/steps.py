@@ -35,7 +35,7 @@ def read_speech(path: Path) -> tuple[np.ndarray, int]:
     return data.astype(np.float32), int(rate)
 
 
-def alignment_document(layout: Layout, item: Item, meta: SequenceMeta, result, config: AlignConfig,  # noqa: ANN001
+def alignment_document(layout: Layout, item: Item, meta: SequenceMeta, result, config: AlignConfig,
                        duration_s: float) -> dict:
     """The alignment.json body of one take."""
     from capture.align.take import frame_range

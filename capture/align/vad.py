@@ -26,7 +26,7 @@ class Segment:
 
 
 @cache
-def _model():  # noqa: ANN202
+def _model():
     from silero_vad import load_silero_vad
 
     return load_silero_vad()

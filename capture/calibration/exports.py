@@ -155,7 +155,8 @@ def write_transforms(folder: Path, cameras: Mapping[str, CalibratedCamera],
         for t in timesteps:
             for serial in members:
                 c = serials.index(serial)
-                frames.append({"file_path": f"images/{t:05d}_{c:02d}.png", "fg_mask_path": f"fg_masks/{t:05d}_{c:02d}.png",
+                frames.append({"file_path": f"images/{t:05d}_{c:02d}.png",
+                               "fg_mask_path": f"fg_masks/{t:05d}_{c:02d}.png",
                                "flame_param_path": f"flame_param/{t:05d}.npz", "timestep_index": int(t),
                                **transform_entry(cameras[serial], c)})
         path = folder / f"transforms_{split}.json"

@@ -91,7 +91,8 @@ def validate_held_out(frames: list[int], detections: Mapping[str, list[Detection
                 if detection.frame != frame or not spans_two_lines(detection.ids, board):
                     continue
                 cam_from_board = _pnp(detection, camera, board)
-                if np.all(np.isfinite(cam_from_board)) and obliquity_deg(cam_from_board, board) <= config.max_obliquity_deg:
+                square = obliquity_deg(cam_from_board, board) <= config.max_obliquity_deg
+                if np.all(np.isfinite(cam_from_board)) and square:
                     views.append((camera, detection))
                     guesses.append(np.linalg.inv(camera.world_2_cam.matrix) @ cam_from_board)
         if not views:

@@ -90,7 +90,8 @@ def load_corrections(path: Path) -> Corrections:
     return Corrections(json.loads(Path(path).read_text()))
 
 
-def write_png_frame(ctx: RunContext, manifest: Manifest, final: Path, linear: np.ndarray, source: Path, source_sha: str) -> None:
+def write_png_frame(ctx: RunContext, manifest: Manifest, final: Path, linear: np.ndarray, source: Path,
+                    source_sha: str) -> None:
     """An sRGB PNG of a linear frame (a capture take's image), written and added to the manifest."""
     from capture.demosaic import linear_to_srgb8
 

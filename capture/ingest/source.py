@@ -84,7 +84,8 @@ def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource
     for take in manifest["takes"]:
         unknown = sorted(set(take["cameras"]) - serials)
         if unknown:
-            raise GsdataError(f"{rec.manifest}: take {take['take']} has cameras {unknown} that {rec.rig_file} does not list")
+            raise GsdataError(f"{rec.manifest}: take {take['take']} has cameras {unknown} "
+                              f"that {rec.rig_file} does not list")
         by_subject.setdefault(take["subject"], []).append(take)
     sources = {}
     for subject, takes in by_subject.items():

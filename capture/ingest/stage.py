@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from capture.ingest.config import IngestConfig
 from capture.ingest.steps import STEPS
@@ -18,7 +18,8 @@ from gsdata.rig import Rig
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", type=Path, help="the recording folder rig software wrote (rig.json, manifest.json, takes/)")
+    parser.add_argument("recording", type=Path,
+                        help="the recording folder rig software wrote (rig.json, manifest.json, takes/)")
 
 
 def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout], None]:
@@ -33,7 +34,8 @@ def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout
     wanted = [s for v in (args.subject or []) for s in v.split(",") if s]
     unknown = sorted(set(wanted) - set(sources))
     if unknown:
-        raise GsdataError(f"{args.recording}: no subject {', '.join(unknown)} in the recording; it has {', '.join(sorted(sources))}")
+        raise GsdataError(f"{args.recording}: no subject {', '.join(unknown)} in the recording; "
+                          f"it has {', '.join(sorted(sources))}")
     init_root(args.root)
 
     def write_sources(layout: Layout) -> None:

@@ -8,8 +8,9 @@ invalid in the sequence's meta.json, and the rest of the sequence goes on.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING
 
 from capture.ingest.config import IngestConfig
 from capture.ingest.outputs import Manifest, load_corrections, write, write_png_frame
@@ -74,8 +75,8 @@ class IngestColour(Step):
                 if frame is None or index != 0:
                     continue
                 images[serial] = frame.linear
-                write_png_frame(ctx, manifest, layout.capture_image(subject, "colorchart", serial, 0), frame.linear, path,
-                           frame.source_sha256)
+                write_png_frame(ctx, manifest, layout.capture_image(subject, "colorchart", serial, 0), frame.linear,
+                                path,                            frame.source_sha256)
         if not charts:
             warnings.append("no colour chart take: cameras keep their own colour (identity correction)")
         calibration = calibrate_colours(images, model=p.colour_model) if images and p.colour_model != "none" else None
@@ -200,7 +201,7 @@ class IngestManifest(Step):
         ctx.report(metrics={"files": len(files), "bytes": sum(f["size"] for f in files)})
 
 
-def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):  # noqa: ANN202
+def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):
     """(serial, position, LoadedFrame or None, path) for every frame of a capture take."""
     from capture.drivers import FrameReadError, load_frame
     from capture.recording import read_frames_csv

@@ -55,7 +55,8 @@ def read_cameras_json(path: Path) -> dict[str, CalibratedCamera]:
     return cameras
 
 
-def cameras_in_order(cameras: Mapping[str, CalibratedCamera], serials: Sequence[str], where: str) -> list[CalibratedCamera]:
+def cameras_in_order(cameras: Mapping[str, CalibratedCamera], serials: Sequence[str],
+                     where: str) -> list[CalibratedCamera]:
     """The calibrated cameras of `serials`, in that order, or a clear error naming those missing."""
     missing = [s for s in serials if s not in cameras]
     if missing:

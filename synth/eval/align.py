@@ -41,7 +41,8 @@ def onset_errors(truth: dict, sync: dict, alignment: dict) -> tuple[list[float],
         aligned = words[k]
         word_err.append((aligned["start_s"] - _audio_time(unit["start_s"], sync)) * 1000.0)
         if len(tokens) == 1:
-            mine = [p for p in alignment["phones"] if aligned["start_s"] - 1e-6 <= p["start_s"] < aligned["end_s"] - 1e-6]
+            mine = [p for p in alignment["phones"]
+                    if aligned["start_s"] - 1e-6 <= p["start_s"] < aligned["end_s"] - 1e-6]
             theirs = [p for p in truth_phones if unit["start_s"] - 1e-6 <= p["start_s"] < unit["end_s"] - 1e-6]
             if mine and len(mine) == len(theirs):
                 phone_err += [(m["start_s"] - _audio_time(t["start_s"], sync)) * 1000.0 for m, t in zip(mine, theirs)]

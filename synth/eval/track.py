@@ -37,7 +37,7 @@ def _acceleration(v: np.ndarray) -> float:
     return float(np.linalg.norm(v[2:] - 2 * v[1:-1] + v[:-2], axis=-1).mean()) if len(v) > 2 else float("nan")
 
 
-def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: TruthLayout, take: str,  # noqa: ANN001
+def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: TruthLayout, take: str,
                     serial: str, frames: np.ndarray) -> list[float]:
     import cv2
     import torch

@@ -51,7 +51,8 @@ def test_colmap_model_reads_back_in_pycolmap(cameras, tmp_path, binary):
         colmap_camera = reconstruction.cameras[image.camera_id]
         assert colmap_camera.model_name == "OPENCV"
         fx, fy, cx, cy, k1, k2, p1, p2 = colmap_camera.params
-        assert np.allclose([fx, fy, cx - 0.5, cy - 0.5], [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]])
+        assert np.allclose([fx, fy, cx - 0.5, cy - 0.5], [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2],
+                                                          camera.K[1, 2]])
         assert np.allclose([k1, k2, p1, p2], camera.dist[:4])
         assert np.allclose(image.cam_from_world().matrix(), camera.world_2_cam.matrix[:3], atol=1e-9)
         assert np.allclose(image.projection_center(), camera.centre, atol=1e-9)

@@ -20,7 +20,8 @@ from gsdata.layout import Layout
 
 
 def test_eval_meets_the_issue_goals(ci_rig, ci_root):
-    rc, out, err = run_cli("eval", "--root", str(ci_root), "--gt", str(ci_rig / "ground_truth"), "--stage", "ingest", "--json")
+    rc, out, err = run_cli("eval", "--root", str(ci_root), "--gt", str(ci_rig / "ground_truth"), "--stage",
+                           "ingest", "--json")
     assert rc == 0, err
     m = json.loads(out)["ingest"]["metrics"]
     assert m["drops_injected"] >= 1 and m["drops_found"] == m["drops_injected"] and m["drops_false"] == 0
@@ -91,7 +92,11 @@ def test_raw_files_are_never_modified_and_a_killed_ingest_resumes(ci_rig, ci_roo
     assert rc == 0, err
     assert "fresh" in err and not err.count(" 0 fresh")
     assert _hash_tree(ci_rig / "recording") == before
-    files = lambda r: {f["path"]: f["sha256"] for f in schema.read(Layout(r).ingest_manifest("S1"), "ingest-manifest")["files"]}  # noqa: E731
+
+    def files(r: Path) -> dict[str, str]:
+        manifest = schema.read(Layout(r).ingest_manifest("S1"), "ingest-manifest")
+        return {f["path"]: f["sha256"] for f in manifest["files"]}
+
     assert files(root) == files(ci_root)
 
 

@@ -30,7 +30,8 @@ class PresentingBackend(usb.backend.IBackend):
                                bus=2, port_number=dev + 1, port_numbers=(dev + 1,), speed=5)
 
     def get_configuration_descriptor(self, dev, config):
-        return SimpleNamespace(bLength=9, bDescriptorType=2, wTotalLength=32, bNumInterfaces=len(self.devices[dev]["interfaces"]),
+        return SimpleNamespace(bLength=9, bDescriptorType=2, wTotalLength=32,
+                               bNumInterfaces=len(self.devices[dev]["interfaces"]),
                                bConfigurationValue=1, iConfiguration=0, bmAttributes=0x80, bMaxPower=200,
                                extra_descriptors=[])
 

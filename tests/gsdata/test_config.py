@@ -53,7 +53,8 @@ def test_field_docs_are_read_from_source():
 
 
 def test_toml_and_yaml_give_the_same_config(tmp_path):
-    (tmp_path / "a.toml").write_text('[track]\nsteps = 5\nmode = "exact"\ncameras = ["c1", "c2"]\n[track.inner]\nlr = 0.5\n')
+    (tmp_path / "a.toml").write_text('[track]\nsteps = 5\nmode = "exact"\ncameras = ["c1", "c2"]\n'
+                                     '[track.inner]\nlr = 0.5\n')
     (tmp_path / "a.yaml").write_text("track:\n  steps: 5\n  mode: exact\n  cameras: [c1, c2]\n  inner:\n    lr: 0.5\n")
     a = resolve(Example, [("a.toml", load_file(tmp_path / "a.toml"))], "track", {})
     b = resolve(Example, [("a.yaml", load_file(tmp_path / "a.yaml"))], "track", {})

@@ -24,7 +24,7 @@ def test_rodrigues_twins_agree_with_opencv_and_invert() -> None:
     want = np.stack([cv2.Rodrigues(v)[0] for v in r])
     np.testing.assert_allclose(rodrigues(r), want, atol=1e-9)
     np.testing.assert_allclose(rodrigues_torch(torch.from_numpy(r)).numpy(), want, atol=1e-9)
-    for v, R in zip(r, want):
+    for _v, R in zip(r, want):
         np.testing.assert_allclose(rodrigues(rotation_to_rvec(R))[0], R, atol=1e-6)
 
 

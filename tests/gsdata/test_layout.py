@@ -14,7 +14,8 @@ def test_paths_are_derived_from_the_root(tmp_path):
     assert layout.cameras_file("S4").relative_to(tmp_path).as_posix() == "subjects/S4/calibration/cameras.json"
     assert layout.report("matte", "S4", "SX3", "222").name == "S4__SX3__222.json"
     assert layout.report("release").name == "all.json"
-    assert layout.relative(layout.flame_param("S4", "SX3", 12)) == "subjects/S4/sequences/SX3/tracking/flame_param/00012.npz"
+    assert layout.relative(layout.flame_param("S4", "SX3",
+                                              12)) == "subjects/S4/sequences/SX3/tracking/flame_param/00012.npz"
 
 
 @pytest.mark.parametrize("bad", ["", "..", "../x", "a/b", ".hidden", "x" * 200, "sp ace"])

@@ -85,7 +85,7 @@ def test_cluster_rejects_a_non_empty_directory(tmp_path: Path) -> None:
 
 
 @pytest.mark.slurm
-def test_sbatch_wrap_job_writes_its_file(slurm_cluster: LocalSlurm, tmp_path: Path) -> None:  
+def test_sbatch_wrap_job_writes_its_file(slurm_cluster: LocalSlurm, tmp_path: Path) -> None:
     out = tmp_path / "hello.txt"
     job_id = slurm_cluster.sbatch(
         ["--chdir", str(tmp_path), "--output", str(tmp_path / "job.log"), "--wrap", f'echo "job $SLURM_JOB_ID" > {out}']
@@ -97,7 +97,7 @@ def test_sbatch_wrap_job_writes_its_file(slurm_cluster: LocalSlurm, tmp_path: Pa
 
 
 @pytest.mark.slurm
-def test_job_array_runs_every_task(slurm_cluster: LocalSlurm, tmp_path: Path) -> None:  
+def test_job_array_runs_every_task(slurm_cluster: LocalSlurm, tmp_path: Path) -> None:
     job_id = slurm_cluster.sbatch(
         [
             "--array=0-2",
@@ -117,7 +117,7 @@ def test_job_array_runs_every_task(slurm_cluster: LocalSlurm, tmp_path: Path) ->
 
 @pytest.mark.slurm
 def test_submitit_runs_functions_and_map_array(
-    slurm_cluster: LocalSlurm,  
+    slurm_cluster: LocalSlurm,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -28,7 +28,7 @@ DISTANCE = 0.55
 
 
 @pytest.fixture(scope="module")
-def head():  # noqa: ANN201
+def head():
     from synth.head import build_head
 
     return build_head(0)
@@ -63,7 +63,7 @@ def _truth(n_frames: int, n_shape: int, n_expr: int) -> tuple[np.ndarray, dict[s
     return shape, rows
 
 
-def _observations(head, views, vertices: np.ndarray, landmarks: np.ndarray) -> SequenceObservations:  # noqa: ANN001
+def _observations(head, views, vertices: np.ndarray, landmarks: np.ndarray) -> SequenceObservations:
     """Render every frame in every view: textured, lit by a key + ambient light, plus the exact matte."""
     assets = head.assets
     faces = torch.from_numpy(assets.f)
@@ -98,7 +98,7 @@ def _observations(head, views, vertices: np.ndarray, landmarks: np.ndarray) -> S
         read_image=lambda c, t: images[c, t], read_matte=lambda c, t: mattes[c, t])
 
 
-def test_fitter_recovers_shape_pose_and_expression(head) -> None:  # noqa: ANN001
+def test_fitter_recovers_shape_pose_and_expression(head) -> None:
     torch.manual_seed(0)
     torch.set_num_threads(1)
     model = HeadModel(assets=head.assets, version="synthetic", source="test")
@@ -140,7 +140,7 @@ def test_fitter_recovers_shape_pose_and_expression(head) -> None:  # noqa: ANN00
     assert seq.flame_version == "synthetic" and seq.frames.tolist() == [0, 1, 2, 3]
 
 
-def test_landmark_offsets_turn_with_the_head(head) -> None:  # noqa: ANN001
+def test_landmark_offsets_turn_with_the_head(head) -> None:
     fitter = Fitter(HeadModel(assets=head.assets, version="synthetic", source="test"), TrackConfig())
     params = FrameParams(1, fitter.layer.n_expr)
     with torch.no_grad():
@@ -154,7 +154,7 @@ def test_landmark_offsets_turn_with_the_head(head) -> None:  # noqa: ANN001
     assert float(moved[0, :30].abs().max()) == 0.0
 
 
-def test_a_non_finite_step_is_skipped_and_counted(head) -> None:  # noqa: ANN001
+def test_a_non_finite_step_is_skipped_and_counted(head) -> None:
     fitter = Fitter(HeadModel(assets=head.assets, version="synthetic", source="test"), TrackConfig())
     p = torch.nn.Parameter(torch.tensor([1.0, 2.0]))
     fitter._optimise("nan", [p], 3, 0.1, lambda: (p * torch.tensor([float("nan"), 1.0])).sum())

@@ -92,7 +92,7 @@ def face_points(rng: np.random.Generator, open_mouth: bool = False) -> np.ndarra
     return np.column_stack([xy, z])
 
 
-def scene(degrees: tuple[float, ...], n_frames: int = 2, seed: int = 0, flat: bool = False,  # noqa: ANN201
+def scene(degrees: tuple[float, ...], n_frames: int = 2, seed: int = 0, flat: bool = False,
           open_mouth: bool = False):
     """Cameras, true points (T, 68, 3), their pixels (C, T, 68, 2), images and mattes per view."""
     rng = np.random.default_rng(seed)
@@ -111,7 +111,7 @@ def pushed_in_depth(truth: np.ndarray, camera: CalibratedCamera, seed: int = 1) 
     return truth + shift[..., None] * rays
 
 
-def run(cameras, truth, pixels, images, mattes, start, config=None, with_mattes=True):  # noqa: ANN001, ANN201
+def run(cameras, truth, pixels, images, mattes, start, config=None, with_mattes=True):
     C, T = pixels.shape[:2]
     return photo_depth(start, pixels, np.ones((C, T), bool), np.ones((T, 68, C), bool), cameras,
                        lambda view, frame: images[view], config or LandmarksConfig(), 1,
@@ -229,7 +229,7 @@ def test_unreadable_images_skip_the_frame_and_the_search_range_is_honoured() -> 
     start = pushed_in_depth(truth, cameras[1])
     C, T = pixels.shape[:2]
 
-    def read(view: int, frame: int):  # noqa: ANN202
+    def read(view: int, frame: int):
         return None if frame == 1 and view == 0 else images[view]
 
     out = photo_depth(start, pixels, np.ones((C, T), bool), np.ones((T, 68, C), bool), cameras, read,
@@ -242,11 +242,11 @@ def test_unreadable_images_skip_the_frame_and_the_search_range_is_honoured() -> 
     assert not narrow.refined[far].any()
 
 
-def test_multiview_keeps_the_triangulated_points_beside_the_refined_ones(tmp_path) -> None:  # noqa: ANN001
+def test_multiview_keeps_the_triangulated_points_beside_the_refined_ones(tmp_path) -> None:
     cameras, truth, pixels, images, mattes = scene((-20.0, 0.0, 20.0))
     rng = np.random.default_rng(3)
     records = []
-    for i, cam in enumerate(cameras):
+    for i, _cam in enumerate(cameras):
         r = CameraLandmarks.empty(f"c{i}", len(truth))
         r.points[:] = pixels[i] + rng.normal(scale=0.6, size=pixels[i].shape)  # a detector's noise
         r.confidence[:], r.status[:] = 0.9, DETECTED
@@ -269,7 +269,7 @@ def test_multiview_keeps_the_triangulated_points_beside_the_refined_ones(tmp_pat
     assert np.array_equal(back.points_triangulated, seq.points_triangulated)
 
 
-def test_files_without_the_refinement_arrays_still_load(tmp_path) -> None:  # noqa: ANN001
+def test_files_without_the_refinement_arrays_still_load(tmp_path) -> None:
     T, C = 2, 3
     arrays = dict(serials=np.array(["a", "b", "c"]), points=np.zeros((T, 68, 3), np.float32),
                   points_raw=np.ones((T, 68, 3), np.float32), inliers=np.ones((T, 68, C), bool),

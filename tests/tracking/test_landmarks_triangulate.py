@@ -89,7 +89,7 @@ def test_missed_view_is_refitted_in_the_projected_box_or_filled() -> None:
     records = _records(cameras, truth, missed=(2, 1))
     boxes = []
 
-    def refit(view: int, frame: int, box):  # noqa: ANN001, ANN202
+    def refit(view: int, frame: int, box):
         boxes.append((view, frame, box))
         return project(cameras[view], truth[frame])[0], np.full(68, 0.8)
 

@@ -115,7 +115,7 @@ class _RvmLike(torch.nn.Module):
     the red channel, and r1 counts the frames seen."""
 
     def forward(self, src: torch.Tensor, r1: torch.Tensor | None, r2: torch.Tensor | None, r3: torch.Tensor | None,
-                r4: torch.Tensor | None, downsample_ratio: float):  # noqa: ANN201
+                r4: torch.Tensor | None, downsample_ratio: float):
         count = torch.ones(1) if r1 is None else r1 + 1
         return src, src[:, :1], count, count, count, count
 

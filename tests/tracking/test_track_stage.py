@@ -84,8 +84,8 @@ def test_gaussianavatars_export_reads_as_gaussianavatars_does(layout: Layout) ->
     assert (folder / "canonical_flame_param.npz").exists()
 
 
-def test_flame_model_reads_a_synthetic_flame_format_folder_as_it_reads_flame(head, tmp_path: Path,  # noqa: ANN001
-                                                                             monkeypatch) -> None:  # noqa: ANN001
+def test_flame_model_reads_a_synthetic_flame_format_folder_as_it_reads_flame(head, tmp_path: Path,
+                                                                             monkeypatch) -> None:
     from conftest import run_cli
 
     from gsdata.dataset import init_root
@@ -102,7 +102,7 @@ def test_flame_model_reads_a_synthetic_flame_format_folder_as_it_reads_flame(hea
     assert info["n_vertices"] == head.assets.n_vertices
 
 
-def test_configured_flame_folder_without_embedding_is_refused(head, tmp_path: Path) -> None:  # noqa: ANN001
+def test_configured_flame_folder_without_embedding_is_refused(head, tmp_path: Path) -> None:
     from tracking.flame import save_flame_dir
 
     save_flame_dir(head.assets.replace(landmarks=None), tmp_path / "flame")

@@ -42,7 +42,7 @@ def shade(albedo: torch.Tensor, normals: torch.Tensor, sh: torch.Tensor) -> torc
 
 
 @torch.no_grad()
-def sample_albedo(vertices: torch.Tensor, faces: torch.Tensor, refs, sh: torch.Tensor,  # noqa: ANN001
+def sample_albedo(vertices: torch.Tensor, faces: torch.Tensor, refs, sh: torch.Tensor,
                   depth_tol_m: float = 0.004) -> torch.Tensor:
     """A starting albedo: every vertex's colour averaged over the views and frames that see it, divided by
     the shading of ``sh``; unseen vertices get the mean. vertices: (B, V, 3) world, one row per FrameRef

@@ -44,14 +44,14 @@ class SubjectFit:
     """(68, 3) float32 offsets, in the head's frame (metres), from the model's landmark embedding to where
     the 2D detector puts each point; None: none fitted (zeros)."""
 
-    def save(self, path) -> None:  # noqa: ANN001 - str or Path
+    def save(self, path) -> None:
         extra = {} if self.landmark_offsets is None else {"landmark_offsets": self.landmark_offsets}
         with open(path, "wb") as handle:
             np.savez(handle, shape=self.shape, albedo=self.albedo, sh=self.sh,
                      flame_version=np.array(self.flame_version), **extra)
 
     @classmethod
-    def load(cls, path) -> SubjectFit:  # noqa: ANN001
+    def load(cls, path) -> SubjectFit:
         with np.load(path) as data:
             missing = [k for k in ("shape", "albedo", "sh", "flame_version") if k not in data]
             if missing:
@@ -270,7 +270,7 @@ class Fitter:
                 frame.load(previous, slice(0, 1))
             anchor = {k: v.detach().clone() for k, v in frame.values().items()} if previous is not None else None
 
-            def closure(frame: FrameParams = frame, ref: FrameRef = ref, anchor=anchor) -> torch.Tensor:  # noqa: ANN001
+            def closure(frame: FrameParams = frame, ref: FrameRef = ref, anchor=anchor) -> torch.Tensor:
                 values = frame.values()
                 loss, _ = self._loss(shape, values, [ref], appearance, images=True, photo=True, use_3d=False)
                 if anchor is not None:

@@ -80,7 +80,7 @@ def frame_qa(vertices: np.ndarray, landmarks: np.ndarray, faces: torch.Tensor, r
 
 @torch.no_grad()
 def overlay_tile(image_linear: np.ndarray, matte: np.ndarray | None, vertices: np.ndarray, faces: torch.Tensor,
-                 view, label: str) -> np.ndarray:  # noqa: ANN001 - FitView
+                 view, label: str) -> np.ndarray:
     """(h, w, 3) uint8 sRGB tile: the frame with the fitted mesh's grey shading blended over it and the
     matte's outline in white, labelled."""
     import cv2

@@ -157,7 +157,7 @@ class TrackExport(Step):
         export_subject(ctx)
 
 
-def _progress(ctx: RunContext):  # noqa: ANN202
+def _progress(ctx: RunContext):
     """A (stage, done, total) callback logging each finished fitting stage of the item."""
     def report(stage: str, done: int, total: int) -> None:
         if done == total and not stage.startswith("frame "):

@@ -98,7 +98,8 @@ def fit_landmarks(gray: np.ndarray, box: FaceBox, models: FaceModels,
     spread = np.sqrt(((fits - points) ** 2).sum(-1).mean(0))
     confidence = np.exp(-0.5 * (spread / (spread_scale * box.size)) ** 2)
     if points.shape != (N_LANDMARKS, 2):
-        raise LandmarkInputError(f"landmarks: the shape predictor gave {points.shape[0]} points, expected {N_LANDMARKS}")
+        raise LandmarkInputError(f"landmarks: the shape predictor gave {points.shape[0]} points, "
+                                 f"expected {N_LANDMARKS}")
     return points, confidence
 
 

@@ -11,8 +11,8 @@ move in depth to where the views agree photometrically (photo_depth.py) before s
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 

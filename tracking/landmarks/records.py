@@ -143,7 +143,8 @@ class SequenceLandmarks:
         with open(path, "wb") as fh:
             np.savez_compressed(fh, serials=np.array(self.serials, dtype="<U128"),
                                 points=self.points.astype(np.float32), points_raw=self.points_raw.astype(np.float32),
-                                inliers=self.inliers.astype(bool), reprojection_px=self.reprojection_px.astype(np.float32),
+                                inliers=self.inliers.astype(bool),
+                                reprojection_px=self.reprojection_px.astype(np.float32),
                                 views=self.views.astype(np.float32), view_status=self.view_status.astype("<U12"),
                                 points_triangulated=np.asarray(self.points_triangulated, np.float32),
                                 depth_refined=np.asarray(self.depth_refined, bool))

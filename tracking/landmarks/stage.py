@@ -22,7 +22,7 @@ MULTIVIEW_VERSION = "2"
 """landmarks-3d's own: 2 added the photo-consistent depth (the per-camera detection is unchanged)."""
 
 
-def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int):  # noqa: ANN202
+def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int):
     import cv2
     import numpy as np
 
@@ -81,9 +81,11 @@ class Landmarks2D(Step):
             record.status[:], record.reason[:] = "invalid", f"camera {c} is not in {layout.sequence_meta(s, q)}"
         record.save(ctx.out(layout.landmarks_2d(s, q, c)))
         failures = record.failures()
-        counts = {status: int((record.status == status).sum()) for status in ("detected", "tracked", "missed", "invalid")}
+        counts = {status: int((record.status == status).sum()) for status in ("detected", "tracked", "missed",
+                                                                              "invalid")}
         fitted = np.isin(record.status, ("detected", "tracked"))
-        warnings = [f"camera {c}: the detector missed {len(failures)} of {n} frames (see details.failures)"] if failures else []
+        warnings = [f"camera {c}: the detector missed {len(failures)} of {n} frames (see details.failures)"
+                    ] if failures else []
         ctx.report(metrics={"frames": n, "detection_rate": record.detection_rate(), **counts,
                             "confidence_median": float(np.median(record.confidence[fitted])) if fitted.any() else None},
                    warnings=warnings,
@@ -128,7 +130,7 @@ class Landmarks3D(Step):
         models = face_models(p.models_dir)
         loaders = [_image_loader(layout, s, q, c, p.downscale) for c in serials]
 
-        def refit(view: int, frame: int, box):  # noqa: ANN001, ANN202
+        def refit(view: int, frame: int, box):
             try:
                 gray = to_gray(loaders[view](frame))
             except FrameUnavailable:
@@ -137,13 +139,13 @@ class Landmarks3D(Step):
             points, confidence = fit_landmarks(gray, scaled, models, p.spread_scale)
             return points * p.downscale, confidence
 
-        def read_gray(view: int, frame: int):  # noqa: ANN202
+        def read_gray(view: int, frame: int):
             try:
                 return cv2.cvtColor(loaders[view](frame), cv2.COLOR_RGB2GRAY).astype("float32")
             except FrameUnavailable:
                 return None
 
-        def read_matte(view: int, frame: int):  # noqa: ANN202
+        def read_matte(view: int, frame: int):
             alpha = read_alpha(layout.matte(s, q, serials[view], frame))
             return alpha if alpha is not None and alpha.shape == (cameras[view].height, cameras[view].width) else None
 
@@ -163,7 +165,7 @@ def sheet_path(layout: Layout, s: str, q: str) -> Path:
     return layout.report("landmarks-3d", s, q, suffix=".png")
 
 
-def _sheet(layout: Layout, s: str, q: str, serials: list[str], landmarks, frame: int) -> np.ndarray:  # noqa: ANN001
+def _sheet(layout: Layout, s: str, q: str, serials: list[str], landmarks, frame: int) -> np.ndarray:
     import numpy as np
 
     from tracking.landmarks.sheet import contact_sheet, draw_tile
@@ -184,7 +186,7 @@ def _sheet(layout: Layout, s: str, q: str, serials: list[str], landmarks, frame:
     return contact_sheet(tiles)
 
 
-def _metrics(result, records) -> dict[str, float | int | None]:  # noqa: ANN001
+def _metrics(result, records) -> dict[str, float | int | None]:
     import numpy as np
     lm = result.landmarks
     out: dict[str, float | int | None] = {}
@@ -207,7 +209,7 @@ def _metrics(result, records) -> dict[str, float | int | None]:  # noqa: ANN001
     return out
 
 
-def _warnings(result) -> list[str]:  # noqa: ANN001
+def _warnings(result) -> list[str]:
     import numpy as np
     lm = result.landmarks
     missing = np.flatnonzero(~np.isfinite(lm.points_raw).all(axis=2).any(axis=1))

@@ -9,7 +9,7 @@ their reason; landmarks-3d may still fit them from the head seen by the other ca
 from __future__ import annotations
 
 import logging
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

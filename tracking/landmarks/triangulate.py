@@ -10,9 +10,9 @@ the algebraic error approach the reprojection error) and the inliers are taken a
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
-from typing import Sequence
 
 import cv2
 import numpy as np

@@ -9,8 +9,8 @@ A pixel the plate explains once darkened, within the noise, is shadow and scores
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

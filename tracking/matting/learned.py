@@ -25,7 +25,7 @@ class MattingWeightsError(ValueError):
     """The learned backend's weights are not configured, missing, or not a TorchScript model."""
 
 
-def _tensor(image: np.ndarray, device: str):  # noqa: ANN202 - torch.Tensor, imported lazily
+def _tensor(image: np.ndarray, device: str):
     import torch
 
     return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)[None])).float().div(255.0).to(device)

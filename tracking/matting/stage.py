@@ -29,7 +29,8 @@ class Matte(Step):
 
     def inputs(self, layout: Layout, item: Item, params: MatteConfig) -> list[Path]:
         s, q, c = item.subject, item.sequence, item.camera
-        paths = [layout.sequence_meta(s, q), layout.images_dir(s, q, c), layout.capture_image(s, "background", c, 0).parent]
+        paths = [layout.sequence_meta(s, q), layout.images_dir(s, q, c), layout.capture_image(s, "background", c,
+                                                                                              0).parent]
         if params.weights is not None:
             paths.append(Path(params.weights))
         return paths

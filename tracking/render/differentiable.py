@@ -53,7 +53,7 @@ import importlib
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import torch
 
@@ -555,7 +555,7 @@ def clip_from_camera(K: torch.Tensor, height: int, width: int, near: float, far:
     ])
 
 
-@lru_cache(maxsize=None)
+@cache
 def _cuda_context(device: torch.device):  # -> nvdiffrast.torch.RasterizeCudaContext
     """One rasterizer context per GPU: creating one allocates its buffers, too slow per call."""
     dr = importlib.import_module("nvdiffrast.torch")
