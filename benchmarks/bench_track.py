@@ -28,7 +28,7 @@ def _gsdata(*args: str) -> float:
 def _prepare(out: Path) -> Path:
     _gsdata("synth-rig", str(out / "rig"), "--cameras", "4", "--sentences", "3", "--seed", "0", "--faults", "all")
     _gsdata("ingest", str(out / "rig" / "recording"), "--root", str(out / "data"), "-j", "2")
-    (out / "data" / "gsdata.toml").write_text(f'[track]\nflame_dir = "{out / "rig" / "flame"}"\n')
+    (out / "data" / "gsdata.toml").write_text(f'[track.model]\nflame_dir = "{out / "rig" / "flame"}"\n')
     _gsdata("run", "landmarks-3d", "--root", str(out / "data"), "-j", "2")
     _gsdata("run", "split", "--root", str(out / "data"), "-j", "2")
     return out / "data"

@@ -38,6 +38,6 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
     return 1 if result.missing else 0
 
 
-STAGE = Stage(name="rig", help="The capture rig itself: `gsdata rig probe` lists the connected USB3 Vision cameras "
+STAGE = Stage(description="The capture rig itself: `gsdata rig probe` lists the connected USB3 Vision cameras "
               "and compares them with rig.json.", config=NoParams, add_arguments=_arguments, command=_command,
               common_options=False)

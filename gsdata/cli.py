@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
             continue
         stage = load_stage(e.name)
-        p = sub.add_parser(e.name, help=e.help, description=stage.help,
+        p = sub.add_parser(e.name, help=e.help, description=stage.description,
                            parents=[common] if stage.common_options else [])
         if not stage.common_options:
             _verbosity(p)

@@ -66,8 +66,8 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str) -> dic
         ("synth-rig", ["synth-rig", str(out), "--cameras", str(cameras), "--sentences", str(sentences),
                        "--seed", str(seed), "--faults", faults], None),
         ("ingest", ["ingest", str(recording), "--root", str(data), "--keep-going"], recording),
-        ("run", ["run", "all", "--root", str(data), "--keep-going", "--set", f"flame-model.flame_dir={out / 'flame'}"],
-         data),
+        ("run", ["run", "all", "--root", str(data), "--keep-going",
+                 "--set", f"flame-model.model.flame_dir={out / 'flame'}"], data),
         ("eval", ["eval", "--root", str(data), "--gt", str(gt), "--stage", "all", "--json"], gt),
     ]
     results: list[CommandResult] = []

@@ -21,11 +21,12 @@ from gsdata.step import Step
 
 @dataclass(frozen=True)
 class Stage:
-    """A CLI stage: its config, the steps it runs, and (for stages outside the DAG, such as
-    ingest or synth-rig) its own command."""
+    """What a stage module (a package's steps.py, or command.py for a command outside the DAG) exposes as
+    ``STAGE``: its config, the steps it runs, and optionally its own command. Its name and one-line help
+    are the registry's (:data:`STAGES`), written nowhere else."""
 
-    name: str
-    help: str
+    description: str
+    """What `gsdata STAGE --help` says about the stage (a paragraph)."""
     config: type
     steps: tuple[Step, ...] = ()
     add_arguments: Callable[[argparse.ArgumentParser], None] | None = None
@@ -52,27 +53,27 @@ class StageEntry:
 
 
 STAGES: tuple[StageEntry, ...] = (
-    StageEntry("synth-rig", "generate a synthetic miniature rig recording plus ground truth", "synth.stage",
+    StageEntry("synth-rig", "generate a synthetic miniature rig recording plus ground truth", "synth.command",
                "Synthetic miniature rig", steps=False),
     StageEntry("ingest", "turn a rig recording into the dataset layout (sync, demosaic, colour)",
-               "capture.ingest.stage", "Capture: rig recording ingest with audio-video sync"),
-    StageEntry("calibrate", "ChArUco multi-camera calibration with bundle adjustment", "capture.calibration.stage",
+               "capture.ingest.steps", "Capture: rig recording ingest with audio-video sync"),
+    StageEntry("calibrate", "ChArUco multi-camera calibration with bundle adjustment", "capture.calibration.steps",
                "Calibration"),
-    StageEntry("align", "align TIMIT prompts to the audio at word and phone level", "capture.align.stage",
+    StageEntry("align", "align TIMIT prompts to the audio at word and phone level", "capture.align.steps",
                "TIMIT alignment, trimming, sentence splitting and dataset splits"),
-    StageEntry("matte", "alpha mattes from background plates", "tracking.matting.stage", "Matting and landmarks"),
-    StageEntry("landmarks", "68-point landmarks per view, triangulated to 3D", "tracking.landmarks.stage",
+    StageEntry("matte", "alpha mattes from background plates", "tracking.matting.steps", "Matting and landmarks"),
+    StageEntry("landmarks", "68-point landmarks per view, triangulated to 3D", "tracking.landmarks.steps",
                "Matting and landmarks"),
-    StageEntry("track", "multi-view FLAME fitting with GaussianAvatars export", "tracking.fitting.stage",
+    StageEntry("track", "multi-view FLAME fitting with GaussianAvatars export", "tracking.fitting.steps",
                "FLAME tracking"),
-    StageEntry("split", "avatar / train / val / test splits", "capture.align.split_stage",
+    StageEntry("split", "avatar / train / val / test splits", "capture.split.steps",
                "TIMIT alignment, trimming, sentence splitting and dataset splits"),
     StageEntry("train", "train the Gaussian avatar and the speech model", None,
                "Gaussian avatar (paper Sec. 4.1) / Speech model (paper Sec. 4.2)"),
     StageEntry("release", "package a versioned release with checksums and a datasheet", None,
                "Dataset release"),
     StageEntry("eval", "judge stages against a synthetic rig's ground truth (the only reader of it)",
-               "synth.eval.stage", "Synthetic miniature rig", steps=False),
+               "synth.eval.command", "Synthetic miniature rig", steps=False),
     StageEntry("rig", "the capture rig itself: list connected cameras against rig.json", "capture.probe",
                "Capture: USB3 Vision probe", steps=False),
 )
@@ -184,9 +185,8 @@ def step_graph(plugins: tuple[str, ...] = ()) -> StepGraph:
     for e in STAGES:
         if e.module is None or not e.steps:
             continue
-        stage = load_stage(e.name)
-        for step in stage.steps:
-            graph.add(step, stage.name)
+        for step in load_stage(e.name).steps:
+            graph.add(step, e.name)
     for module in plugin_modules(plugins):
         try:
             steps = importlib.import_module(module).STEPS

@@ -107,10 +107,18 @@ class Step:
         """Files or directories the item writes (the report is added by the scheduler)."""
         raise NotImplementedError(f"step {self.name} declares no outputs")
 
+    reads: ClassVar[tuple[str, ...] | None] = None
+    """The config's top-level fields and groups (nested configs) this step's outputs depend on: its cache
+    key's params. None: all of them but :attr:`ignores`. Steps that share a stage config name the groups
+    they read, so a setting of one step does not rerun the others."""
+    ignores: ClassVar[tuple[str, ...]] = ()
+    """Groups of the config this step never reads (for a step that reads all the rest)."""
+
     def key_params(self, params: dict[str, Any]) -> dict[str, Any]:
-        """The part of the config table that changes what this step writes (its cache key's params).
-        Steps sharing a stage config narrow it so a setting of one step does not rerun the others."""
-        return params
+        """The part of the config table that changes what this step writes (its cache key's params)."""
+        if self.reads is not None:
+            return {k: v for k, v in params.items() if k in self.reads}
+        return {k: v for k, v in params.items() if k not in self.ignores}
 
     def run(self, ctx: RunContext) -> None:
         raise NotImplementedError(f"step {self.name} has no run()")

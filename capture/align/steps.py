@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from capture.align.config import AlignConfig, SplitConfig
+from capture.align.config import AlignConfig
 from gsdata import schema
 from gsdata.layout import Layout
 from gsdata.records.sequence import SequenceMeta, read_sequence_meta
+from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 
 if TYPE_CHECKING:
     import numpy as np
 
-CODE_VERSION = "1"
 
 
 class SpeechFileError(ValueError):
@@ -61,7 +60,8 @@ def alignment_document(layout: Layout, item: Item, meta: SequenceMeta, result, c
 class Align(Step):
     name = "align"
     help = "voice activity, word and phone alignment of the prompt, mismatch verdict, trimmed frame range"
-    version = CODE_VERSION
+    version = "1"
+    """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject", "sequence")
     config = AlignConfig
     after = ("ingest-sequence",)
@@ -108,41 +108,8 @@ class Align(Step):
                    warnings=warnings, details={"method": doc["method"], "mismatch": doc["mismatch"]})
 
 
-class Split(Step):
-    name = "split"
-    help = "avatar / train / val / test sequence lists per subject, mismatched and flagged takes left out"
-    version = CODE_VERSION
-    axes = ("subject",)
-    config = SplitConfig
-    after = ("align",)
+STEPS = (Align(),)
 
-    def inputs(self, layout: Layout, item: Item, params: SplitConfig) -> list[Path]:
-        paths: list[Path] = []
-        for sequence in layout.sequences(item.subject):
-            paths += [layout.sequence_meta(item.subject, sequence), layout.alignment_file(item.subject, sequence)]
-        return paths
-
-    def outputs(self, layout: Layout, item: Item, params: SplitConfig) -> list[Path]:
-        return [layout.splits_file(item.subject)]
-
-    def run(self, ctx: RunContext) -> None:
-        from capture.align.splits import candidates_of, make_splits
-
-        layout, subject, config = ctx.layout, ctx.item.subject, ctx.params
-        takes = []
-        for sequence in layout.sequences(subject):
-            meta = read_sequence_meta(layout, subject, sequence)
-            path = layout.alignment_file(subject, sequence)
-            alignment = schema.read(path, "alignment") if path.exists() else None
-            takes.append((sequence, meta, alignment))
-        splits = make_splits(candidates_of(takes, config.exclude_flags), config)
-        doc = splits.to_json(subject, config)
-        schema.write(ctx.out(layout.splits_file(subject)), "splits", doc, fsync=False)
-        ctx.report(metrics={"avatar": len(splits.avatar), "train": len(splits.train), "val": len(splits.val),
-                            "test": len(splits.test), "excluded": len(splits.excluded)},
-                   warnings=[f"sequence {e.sequence} left out: {e.reason}" for e in splits.excluded],
-                   details={"excluded": json.loads(json.dumps(doc["excluded"]))})
-
-
-ALIGN_STEPS = (Align(),)
-SPLIT_STEPS = (Split(),)
+STAGE = Stage(description="Align each take's TIMIT prompt at word and phone level (pocketsphinx, or "
+              "espeak-ng + DTW), trim to the speech, flag takes that are not their prompt.",
+              config=AlignConfig, steps=STEPS)

@@ -23,6 +23,7 @@ from capture.calibration.config import CalibrationConfig
 from capture.calibration.errors import CalibrationError
 from gsdata.layout import Layout
 from gsdata.media.image import write_png
+from gsdata.registry import Stage
 from gsdata.rig import read_rig
 from gsdata.step import Item, RunContext, Step
 
@@ -31,7 +32,6 @@ if TYPE_CHECKING:
 
     from capture.calibration.calibrate import UsedCorners
 
-CODE_VERSION = "3"
 PICTURES = ("residual_histograms", "camera_frustums")
 
 
@@ -101,7 +101,8 @@ def _write_corners(path: Path, corners: Mapping[str, UsedCorners]) -> None:
 class Calibrate(Step):
     name = "calibrate"
     help = "ChArUco multi-camera calibration (intrinsics, distortion, poses in metres) and its exports"
-    version = CODE_VERSION
+    version = "3"
+    """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject",)
     config = CalibrationConfig
     after = ("ingest-captures",)
@@ -153,3 +154,9 @@ class Calibrate(Step):
 
 
 STEPS = (Calibrate(),)
+
+STAGE = Stage(description="ChArUco multi-camera calibration of each subject's session: per-camera "
+              "intrinsics and distortion, a pose graph, then a robust bundle adjustment of all cameras and board "
+              "poses (metres), validated on held-out board poses; writes calibration/cameras.json, COLMAP "
+              "(binary and text), NeRSemble and GaussianAvatars exports, a report and pictures.",
+              config=CalibrationConfig, steps=STEPS)

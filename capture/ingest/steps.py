@@ -7,23 +7,26 @@ invalid in the sequence's meta.json, and the rest of the sequence goes on.
 
 from __future__ import annotations
 
+import argparse
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from capture.ingest.config import IngestConfig
 from capture.ingest.outputs import Manifest, load_corrections, write, write_png_frame
 from capture.ingest.source import IngestSource, source_of
-from gsdata import schema
+from gsdata import console, schema
 from gsdata.dataset import now_iso
+from gsdata.errors import GsdataError
 from gsdata.layout import Layout
+from gsdata.registry import Stage
+from gsdata.rig import Rig
 from gsdata.step import Item, RunContext, Step
 
 if TYPE_CHECKING:
     import numpy as np
 
-CODE_VERSION = "1"
 
 
 def take_inputs(source: IngestSource, take: str, cameras: Iterable[str], audio: bool) -> list[Path]:
@@ -44,7 +47,8 @@ def ingested_subjects(layout: Layout) -> Iterable[Item]:
 class IngestColour(Step):
     name = "ingest-colour"
     help = "fit each camera's colour correction to the colour chart take"
-    version = CODE_VERSION
+    version = "1"
+    """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject",)
     config = IngestConfig
 
@@ -96,7 +100,7 @@ class IngestColour(Step):
 class IngestCaptures(Step):
     name = "ingest-captures"
     help = "decode the ChArUco and background-plate takes (colour corrected)"
-    version = CODE_VERSION
+    version = "1"
     axes = ("subject",)
     config = IngestConfig
     after = ("ingest-colour",)
@@ -138,7 +142,7 @@ class IngestCaptures(Step):
 class IngestSequence(Step):
     name = "ingest-sequence"
     help = "sync audio and cameras, decode, colour-correct and pyramid every frame, resample speech"
-    version = CODE_VERSION
+    version = "1"
     axes = ("subject", "sequence")
     config = IngestConfig
     after = ("ingest-colour",)
@@ -169,7 +173,7 @@ class IngestSequence(Step):
 class IngestManifest(Step):
     name = "ingest-manifest"
     help = "every ingested file of a subject with its SHA-256 and source"
-    version = CODE_VERSION
+    version = "1"
     axes = ("subject",)
     config = IngestConfig
     after = ("ingest-colour", "ingest-captures", "ingest-sequence")
@@ -218,3 +222,54 @@ def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: l
 
 
 STEPS = (IngestColour(), IngestCaptures(), IngestSequence(), IngestManifest())
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path,
+                        help="the recording folder rig software wrote (rig.json, manifest.json, takes/)")
+
+
+def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout], None]:
+    """Create the root if needed; under the lock, write each subject's source.json and rig.json
+    (only when they change, so a re-ingest of the same recording leaves every item fresh)."""
+    from capture.ingest.source import sources_from_recording
+    from gsdata.dataset import init_root
+
+    if args.root is None:
+        raise GsdataError("gsdata ingest: give --root DATA (or set GSDATA_ROOT)")
+    rig, sources = sources_from_recording(args.recording)
+    wanted = [s for v in (args.subject or []) for s in v.split(",") if s]
+    unknown = sorted(set(wanted) - set(sources))
+    if unknown:
+        raise GsdataError(f"{args.recording}: no subject {', '.join(unknown)} in the recording; "
+                          f"it has {', '.join(sorted(sources))}")
+    init_root(args.root)
+
+    def write_sources(layout: Layout) -> None:
+        for subject, source in sorted(sources.items()):
+            if wanted and subject not in wanted:
+                continue
+            present = [c for c in rig.cameras if c.serial not in source.missing_cameras]
+            subject_rig = Rig(rig.name, rig.fps, rig.exposure_ms, tuple(present), rig.sample_rate, rig.channels)
+            _write_if_changed(layout.ingest_source(subject), "ingest-source", source.to_json())
+            _write_if_changed(layout.rig_file(subject), "rig", subject_rig.to_json())
+            for serial in source.missing_cameras:
+                console.say(f"warning: subject {subject}: camera {serial} is in {args.recording}/rig.json "
+                            f"but recorded nothing; it is left out of the dataset")
+    return write_sources
+
+
+def _write_if_changed(path: Path, kind: str, body: dict) -> None:
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            if {k: v for k, v in old.items() if k != "schema"} == body:
+                return
+        except json.JSONDecodeError:
+            pass
+    schema.write(path, kind, body)
+
+
+STAGE = Stage(description="Turn one rig recording into the dataset layout: audio-video sync, "
+              "demosaic, colour correction from the chart, image pyramids, 16 kHz speech, SHA-256 manifest.",
+              config=IngestConfig, steps=STEPS, add_arguments=_arguments, prepare=_prepare)

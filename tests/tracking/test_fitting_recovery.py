@@ -13,7 +13,7 @@ import torch
 from gsdata.geometry.camera import CalibratedCamera
 from gsdata.geometry.pose import Convention, Direction, Pose
 from tracking.fitting.appearance import initial_lighting, shade
-from tracking.fitting.config import TrackConfig
+from tracking.fitting.config import SequenceConfig, TrackConfig
 from tracking.fitting.fit import Fitter, FrameParams
 from tracking.fitting.model import HeadModel
 from tracking.fitting.objective import FrameRef
@@ -103,7 +103,7 @@ def test_fitter_recovers_shape_pose_and_expression(head) -> None:
     torch.set_num_threads(1)
     model = HeadModel(assets=head.assets, version="synthetic", source="test")
     config = TrackConfig(rigid_steps=60, landmark_steps=120, silhouette_steps=40, texture_steps=20, photo_steps=60,
-                         global_batch=4, shape_frames=2)
+                         sequence=SequenceConfig(global_batch=4), shape_frames=2)
     fitter = Fitter(model, config)
     shape, rows = _truth(4, fitter.layer.n_shape, fitter.layer.n_expr)
     params = FrameParams(4, fitter.layer.n_expr)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from skimage import data
 
-from tracking.landmarks.config import LandmarksConfig
+from tracking.landmarks.config import DetectionConfig
 from tracking.landmarks.detect import BoxRelation, FaceBox, detect_face, fit_landmarks, to_gray
 from tracking.landmarks.models import LandmarkModelError, face_models, models_folder
 from tracking.landmarks.records import DETECTED, INVALID, MISSED, TRACKED, CameraLandmarks, LandmarkFileError
@@ -71,7 +71,7 @@ def test_camera_records_failures_never_minus_one(astronaut: np.ndarray, tmp_path
         return frames[k]
 
     valid = [True, True, True, False, True, True]
-    config = LandmarksConfig(max_track_gap=1)
+    config = DetectionConfig(max_track_gap=1)
     record = camera_landmarks("cam0", 6, load, valid, face_models(), config)
     assert record.status.tolist() == [DETECTED, TRACKED, DETECTED, INVALID, MISSED, INVALID]
     assert "meta.json" in record.reason[3] and "missing" in record.reason[5]

@@ -20,9 +20,9 @@ from gsdata.scheduler import RunOptions, run_target
 from tracking.landmarks.detect import detect_face, fit_landmarks, to_gray
 from tracking.landmarks.models import face_models
 from tracking.landmarks.records import CameraLandmarks, SequenceLandmarks
-from tracking.landmarks.stage import STEPS as LANDMARK_STEPS
-from tracking.landmarks.stage import sheet_path
-from tracking.matting.stage import STEPS as MATTE_STEPS
+from tracking.landmarks.steps import STEPS as LANDMARK_STEPS
+from tracking.landmarks.steps import sheet_path
+from tracking.matting.steps import STEPS as MATTE_STEPS
 
 W, H, FRAMES = 640, 440, 3
 PHOTO_M_PER_PX = 0.3 / 512
@@ -123,20 +123,34 @@ def test_landmarks_3d_and_contact_sheet(root: tuple[Layout, np.ndarray]) -> None
 
 
 def test_per_camera_detection_is_not_redone_for_a_multiview_param() -> None:
-    from dataclasses import asdict, replace
-
+    from gsdata.config import override, to_mapping
     from tracking.landmarks.config import LandmarksConfig
-    from tracking.landmarks.stage import Landmarks2D, Landmarks3D
+    from tracking.landmarks.steps import Landmarks2D, Landmarks3D
 
     base = LandmarksConfig()
     for step, field, value, changes in ((Landmarks2D(), "oblique_power", 8.0, False),
                                         (Landmarks2D(), "ransac_threshold_px", 9.0, False),
-                                        (Landmarks2D(), "spread_scale", 0.05, True),
+                                        (Landmarks2D(), "detection.spread_scale", 0.05, True),
                                         (Landmarks3D(), "oblique_power", 8.0, True),
-                                        (Landmarks3D(), "spread_scale", 0.05, True)):  # its refits run dlib
-        before = step.key_params(asdict(base))
-        after = step.key_params(asdict(replace(base, **{field: value})))
+                                        (Landmarks3D(), "detection.spread_scale", 0.05, True)):  # refits run dlib
+        before = step.key_params(to_mapping(base, cached_only=True))
+        after = step.key_params(to_mapping(override(base, {field: value}, "test"), cached_only=True))
         assert (before != after) == changes, (step.name, field)
+
+
+def test_each_tracking_step_is_keyed_by_the_config_groups_it_reads() -> None:
+    from gsdata.config import override, to_mapping
+    from tracking.fitting.config import TrackConfig
+    from tracking.fitting.steps import STEPS
+
+    base = TrackConfig()
+    changed = {"model.teeth": False, "sequence.frame_steps": 5, "export.val_camera": "cam1", "photo_rounds": 2}
+    expect = {"flame-model": {"model.teeth"}, "track-subject": {"photo_rounds"},
+              "track": {"photo_rounds", "sequence.frame_steps"}, "track-export": {"export.val_camera"}}
+    for step in STEPS:
+        keyed = {f for f, v in changed.items() if step.key_params(to_mapping(base, cached_only=True))
+                 != step.key_params(to_mapping(override(base, {f: v}, "test"), cached_only=True))}
+        assert keyed == expect[step.name], step.name
 
 
 def test_photo_consistent_depth_puts_the_points_on_the_photo(root: tuple[Layout, np.ndarray]) -> None:

@@ -94,7 +94,7 @@ def test_flame_model_reads_a_synthetic_flame_format_folder_as_it_reads_flame(hea
     monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
     save_flame_dir(head.assets, tmp_path / "flame")
     root = init_root(tmp_path / "root").root
-    (root / "gsdata.toml").write_text(f'[track]\nflame_dir = "{tmp_path / "flame"}"\nteeth = false\n')
+    (root / "gsdata.toml").write_text(f'[track.model]\nflame_dir = "{tmp_path / "flame"}"\nteeth = false\n')
     rc, out, err = run_cli("run", "flame-model", "--root", str(root))
     assert rc == 0, err
     info = json.loads((root / "models" / "flame" / "model.json").read_text())

@@ -6,15 +6,15 @@ per-frame -> global temporal), scaled to run on a CPU: fewer steps, half-resolut
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from gsdata.config import runtime_field
 
 
 @dataclass(frozen=True)
-class TrackConfig:
-    """How FLAME is fitted to a subject's sequences."""
+class ModelConfig:
+    """The head model tracking fits: all that the `flame-model` step reads."""
 
     flame_dir: Path | None = None
     """FLAME folder (generic_model.pkl or flame2023.pkl, FLAME_masks.pkl, landmark_embedding.npy); also
@@ -22,14 +22,59 @@ class TrackConfig:
     `gsdata synth-rig OUT`, what CI and the demo use), and every output made with it says so."""
     teeth: bool = True
     """Add GaussianAvatars' teeth (and subdivide them) to a FLAME model that has none."""
+
+
+@dataclass(frozen=True)
+class SequenceConfig:
+    """Sequential per-frame tracking, its global refinement and QA: read by the `track` step, not by
+    `track-subject`."""
+
+    frame_steps: int = 30
+    """Steps per frame of sequential tracking, started from the previous frame. The expression has to follow
+    speech in these steps: CI rig, first 40 frames of SA1, vertex error 0.97 mm at 20 steps, 0.80 at 30, 0.77
+    at 35, 0.80 at 50 (time per frame in proportion); a larger rate instead (frame_lr_scale 3.5) is worse."""
+    global_epochs: int = 1
+    """Epochs of the global temporal refinement over all frames of a sequence (0 turns it off)."""
+    global_batch: int = 8
+    """Frames per window of the global refinement (windows overlap by half)."""
+    global_steps: int = 2
+    """Steps per window and epoch of the global refinement."""
+    frame_lr_scale: float = 2.0
+    """Learning rates of sequential tracking as a multiple of the rates below (a frame has few steps to follow
+    the motion since the previous one; the rates decay to lr_final_scale within them)."""
+    global_lr_scale: float = 0.05
+    """Learning rates of the global refinement as a fraction of the rates below (it polishes, it does not move)."""
+    qa_lmk_px: float = 10.0
+    """Frames whose mean landmark reprojection error (full-resolution pixels) exceeds this are flagged."""
+    qa_silhouette_iou: float = 0.9
+    """Frames whose silhouette IoU with the mattes falls below this are flagged."""
+    qa_photo: float = 0.08
+    """Frames whose mean absolute colour error exceeds this are flagged."""
+    sheet_frame: int | None = None
+    """Frame drawn on the overlay contact sheet (default: the middle frame)."""
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """The GaussianAvatars export: all that the `track-export` step reads."""
+
+    val_camera: str | None = None
+    """Camera of the GaussianAvatars val split, held out of its train split (default: the most frontal one)."""
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """How FLAME is fitted to a subject's sequences. The groups below are what each tracking step is keyed by
+    (flame-model: model; track-subject: the fields here; track: these and sequence; track-export: export)."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """The head model."""
     n_shape: int | None = None
     """Shape components fitted (default: all the model has; 300 for FLAME)."""
     n_expr: int | None = None
     """Expression components fitted (default: all the model has; 100 for FLAME)."""
     downscale: int = 2
     """Image pyramid level (1, 2 or 4) the silhouette and colour terms compare against."""
-    val_camera: str | None = None
-    """Camera of the GaussianAvatars val split, held out of its train split (default: the most frontal one)."""
     shape_frames: int = 8
     """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed). On the CI
     rig (with the silhouette weights below, before lr_shape_photo) 8 frames tracked SA1 to 2.8 mm against 3.6 mm
@@ -58,24 +103,9 @@ class TrackConfig:
     is registered to a better geometry than the last. CI rig shape frames, vertex error after rounds 3, 4, 5, 6:
     0.84, 0.75, 0.71, 0.67 mm (neutral shape after alignment 0.69, 0.57, 0.50, 0.45); all three sequences
     tracked 1.12 mm after 3 rounds, 0.97 mm after 5 (with frame_steps 20). Each round costs ~1/6 of the stage."""
-    frame_steps: int = 30
-    """Steps per frame of sequential tracking, started from the previous frame. The expression has to follow
-    speech in these steps: CI rig, first 40 frames of SA1, vertex error 0.97 mm at 20 steps, 0.80 at 30, 0.77
-    at 35, 0.80 at 50 (time per frame in proportion); a larger rate instead (frame_lr_scale 3.5) is worse."""
-    global_epochs: int = 1
-    """Epochs of the global temporal refinement over all frames of a sequence (0 turns it off)."""
-    global_batch: int = 8
-    """Frames per window of the global refinement (windows overlap by half)."""
-    global_steps: int = 2
-    """Steps per window and epoch of the global refinement."""
     photo_lr_scale: float = 1.0
     """Learning rates of the subject's colour stage as a fraction of the rates below (it starts from the
     landmark and silhouette fit; larger steps let the albedo and the geometry trade misalignment)."""
-    frame_lr_scale: float = 2.0
-    """Learning rates of sequential tracking as a multiple of the rates below (a frame has few steps to follow
-    the motion since the previous one; the rates decay to lr_final_scale within them)."""
-    global_lr_scale: float = 0.05
-    """Learning rates of the global refinement as a fraction of the rates below (it polishes, it does not move)."""
     lr_pose: float = 5e-3
     """Adam learning rate of rotation and joint rotations (radians)."""
     lr_translation: float = 1e-3
@@ -135,14 +165,10 @@ class TrackConfig:
     w_smooth: float = 1.0
     """Weight of the temporal term: squared frame-to-frame change (sequential) or acceleration (global) of
     pose, joints and expression."""
-    qa_lmk_px: float = 10.0
-    """Frames whose mean landmark reprojection error (full-resolution pixels) exceeds this are flagged."""
-    qa_silhouette_iou: float = 0.9
-    """Frames whose silhouette IoU with the mattes falls below this are flagged."""
-    qa_photo: float = 0.08
-    """Frames whose mean absolute colour error exceeds this are flagged."""
-    sheet_frame: int | None = None
-    """Frame drawn on the overlay contact sheet (default: the middle frame)."""
+    sequence: SequenceConfig = field(default_factory=SequenceConfig)
+    """Per-frame tracking of every sequence."""
+    export: ExportConfig = field(default_factory=ExportConfig)
+    """The GaussianAvatars export."""
     threads: int = runtime_field(0)
     """torch threads per item; 0 = the item's share of the cores (all of them for a lone track-subject,
     one each when --jobs items run at once on as many cores)."""

@@ -277,12 +277,12 @@ class Fitter:
                     loss = loss + c.w_smooth * sum(((values[k] - anchor[k]) ** 2).sum() for k in PER_FRAME)
                 return loss
 
-            scale = c.frame_lr_scale if previous is not None else 1.0
-            self._optimise(f"frame {t}", self._groups(frame, None, scale), c.frame_steps, None, closure)
+            scale = c.sequence.frame_lr_scale if previous is not None else 1.0
+            self._optimise(f"frame {t}", self._groups(frame, None, scale), c.sequence.frame_steps, None, closure)
             previous = {k: v.detach() for k, v in frame.values().items()}
             params.load(previous, slice(t, t + 1))
             self.progress("sequential", t + 1, T)
-        if c.global_epochs > 0 and T > 2:
+        if c.sequence.global_epochs > 0 and T > 2:
             self._global(params, refs, shape, appearance)
         values = params.numpy()
         return FlameSequence(shape=subject.shape, frames=np.array([r.frame for r in refs]),
@@ -310,18 +310,18 @@ class Fitter:
         so the rates are a small fraction of the per-frame ones)."""
         c = self.config
         T = len(refs)
-        batch = max(3, min(c.global_batch, T))
+        batch = max(3, min(c.sequence.global_batch, T))
         stride = max(1, batch // 2)
         starts = list(range(0, max(T - batch, 0) + 1, stride))
         if starts[-1] + batch < T:
             starts.append(T - batch)
-        total = c.global_epochs * len(starts) * c.global_steps
+        total = c.sequence.global_epochs * len(starts) * c.sequence.global_steps
         done = 0
-        for _ in range(c.global_epochs):
+        for _ in range(c.sequence.global_epochs):
             for s in starts:
                 window = slice(s, s + batch)
-                optimiser = torch.optim.Adam(self._groups(params, None, c.global_lr_scale))
-                for _ in range(c.global_steps):
+                optimiser = torch.optim.Adam(self._groups(params, None, c.sequence.global_lr_scale))
+                for _ in range(c.sequence.global_steps):
                     optimiser.zero_grad(set_to_none=True)
                     values = params.values(window)
                     loss, landmarks = self._loss(shape, values, refs[window], appearance, images=True, photo=True,

@@ -19,7 +19,7 @@ from tracking.flame import FlameAssets, add_teeth, load_flame_dir, save_flame_di
 MODEL_JSON = "model.json"
 SYNTHETIC_NOTE = ("synthetic FLAME-format head model (the synthetic rig's): numbers measured with it "
                   "describe the tracker, not FLAME")
-NO_MODEL = ("no FLAME folder configured: set flame_dir in the [track] section of the root's gsdata.toml, or "
+NO_MODEL = ("no FLAME folder configured: set flame_dir in the [track.model] section of the root's gsdata.toml, or "
             "$GSDATA_FLAME_DIR, to a FLAME download (generic_model.pkl or flame2023.pkl, FLAME_masks.pkl, "
             "landmark_embedding.npy) or to the synthetic rig's head model (gsdata synth-rig OUT writes OUT/flame)")
 

@@ -29,8 +29,9 @@ class FrameQA:
 
     def flagged(self, config: TrackConfig) -> list[int]:
         """Frame positions failing a threshold, or with no observation at all."""
-        bad = ((self.lmk_reproj_px > config.qa_lmk_px) | (self.silhouette_iou < config.qa_silhouette_iou)
-               | (self.photometric > config.qa_photo) | ~np.isfinite(self.silhouette_iou))
+        qa = config.sequence
+        bad = ((self.lmk_reproj_px > qa.qa_lmk_px) | (self.silhouette_iou < qa.qa_silhouette_iou)
+               | (self.photometric > qa.qa_photo) | ~np.isfinite(self.silhouette_iou))
         return [int(i) for i in np.flatnonzero(bad)]
 
     def summary(self) -> dict[str, float | None]:

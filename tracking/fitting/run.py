@@ -140,7 +140,7 @@ def _write_sheet(path: Path, obs: SequenceObservations, vertices: np.ndarray, fi
     from tracking.fitting.qa import overlay_tile
     from tracking.landmarks.sheet import TILE_WIDTH, contact_sheet
 
-    frame = config.sheet_frame if config.sheet_frame is not None else obs.n_frames // 2
+    frame = config.sequence.sheet_frame if config.sequence.sheet_frame is not None else obs.n_frames // 2
     frame = min(max(frame, 0), obs.n_frames - 1)
     tiles = []
     for c, view in enumerate(obs.views):
@@ -173,7 +173,7 @@ def export_subject(ctx: RunContext) -> None:
             image_path=lambda c, t, q=q: layout.image(s, q, c, t),
             matte_path=lambda c, t, q=q: layout.matte(s, q, c, t)))
     used = {c: cameras[c] for c in serials}
-    val = config.val_camera or frontal_camera(used)
+    val = config.export.val_camera or frontal_camera(used)
     splits = schema.read(layout.splits_file(s), "splits")
     test = set(splits.get("test", []))
     model = read_model(layout.flame_model_dir)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 
 @dataclass(frozen=True)
-class LandmarksConfig:
-    """How 68-point landmarks are found per view, triangulated and smoothed."""
+class DetectionConfig:
+    """How dlib finds the face and its 68 points in each view (per camera, frame by frame)."""
 
     models_dir: Path | None = None
     """Folder with shape_predictor_68_face_landmarks.dat (default: face-recognition-models' data)."""
@@ -22,6 +22,14 @@ class LandmarksConfig:
     """A frame the detector misses borrows the box of the nearest detected frame at most this many frames away."""
     spread_scale: float = 0.02
     """Point confidence falls to 0.61 when the nudged fits of a point spread by this fraction of the box size."""
+
+
+@dataclass(frozen=True)
+class LandmarksConfig:
+    """How 68-point landmarks are found per view, triangulated and smoothed."""
+
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    """Per-camera detection (the `landmarks` step reads only this group)."""
     min_confidence: float = 0.15
     """2D points below this confidence are not triangulated."""
     ransac_threshold_px: float = 5.0

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from tracking.landmarks.config import LandmarksConfig
+from tracking.landmarks.config import DetectionConfig
 from tracking.landmarks.detect import FaceBox, detect_face, fit_landmarks, to_gray
 from tracking.landmarks.models import FaceModels
 from tracking.landmarks.records import DETECTED, INVALID, MISSED, TRACKED, CameraLandmarks
@@ -35,7 +35,7 @@ def box_weight(score: float) -> float:
 
 
 def camera_landmarks(serial: str, n_frames: int, load: Callable[[int], np.ndarray], valid: Sequence[bool],
-                     models: FaceModels, config: LandmarksConfig, scale: float = 1.0) -> CameraLandmarks:
+                     models: FaceModels, config: DetectionConfig, scale: float = 1.0) -> CameraLandmarks:
     """Landmarks of every frame of one camera.
 
     load(k) -> (H, W, 3) RGB uint8 image of frame k, or raises FrameUnavailable.
@@ -66,7 +66,7 @@ def camera_landmarks(serial: str, n_frames: int, load: Callable[[int], np.ndarra
 
 
 def _store(out: CameraLandmarks, k: int, gray: np.ndarray, box: FaceBox, models: FaceModels,
-           config: LandmarksConfig, scale: float, weight: float, status: str) -> None:
+           config: DetectionConfig, scale: float, weight: float, status: str) -> None:
     points, confidence = fit_landmarks(gray, box, models, config.spread_scale)
     out.points[k] = points * scale
     out.confidence[k] = confidence * weight
@@ -78,7 +78,7 @@ def _store(out: CameraLandmarks, k: int, gray: np.ndarray, box: FaceBox, models:
 
 
 def _track_missed(out: CameraLandmarks, grays: dict[int, np.ndarray], models: FaceModels,
-                  config: LandmarksConfig, scale: float) -> None:
+                  config: DetectionConfig, scale: float) -> None:
     detected = np.flatnonzero(out.status == DETECTED)
     for k, gray in sorted(grays.items()):
         if not len(detected):

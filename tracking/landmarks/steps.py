@@ -17,7 +17,6 @@ from tracking.landmarks.config import LandmarksConfig
 if TYPE_CHECKING:
     import numpy as np
 
-CODE_VERSION = "1"
 MULTIVIEW_VERSION = "2"
 """landmarks-3d's own: 2 added the photo-consistent depth (the per-camera detection is unchanged)."""
 
@@ -39,25 +38,20 @@ def _image_loader(layout: Layout, s: str, q: str, camera: str, downscale: int):
     return load
 
 
-DETECTION_FIELDS = ("models_dir", "downscale", "upsample", "detector_threshold", "max_track_gap", "spread_scale")
-"""The fields the per-camera detection reads; the others are the multi-view step's (its key has all of them,
-since its refits run the predictor too)."""
-
-
 class Landmarks2D(Step):
     name = "landmarks"
     help = "68-point dlib landmarks with per-point confidence in every frame of one camera"
-    version = CODE_VERSION
+    version = "1"
+    """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject", "sequence", "camera")
     config = LandmarksConfig
     after = ("ingest-sequence",)
 
-    def key_params(self, params: dict) -> dict:
-        return {k: v for k, v in params.items() if k in DETECTION_FIELDS}
+    reads = ("detection",)
 
     def inputs(self, layout: Layout, item: Item, params: LandmarksConfig) -> list[Path]:
         s, q, c = item.subject, item.sequence, item.camera
-        return [layout.sequence_meta(s, q), layout.images_dir(s, q, c, params.downscale)]
+        return [layout.sequence_meta(s, q), layout.images_dir(s, q, c, params.detection.downscale)]
 
     def outputs(self, layout: Layout, item: Item, params: LandmarksConfig) -> list[Path]:
         return [layout.landmarks_2d(item.subject, item.sequence, item.camera)]
@@ -74,8 +68,9 @@ class Landmarks2D(Step):
         meta = read_sequence_meta(layout, s, q)
         n = meta.n_frames
         if c in meta.cameras:
-            record = camera_landmarks(c, n, _image_loader(layout, s, q, c, p.downscale), meta.frames[c].valid,
-                                      face_models(p.models_dir), p, scale=float(p.downscale))
+            d = p.detection
+            record = camera_landmarks(c, n, _image_loader(layout, s, q, c, d.downscale), meta.frames[c].valid,
+                                      face_models(d.models_dir), d, scale=float(d.downscale))
         else:
             record = CameraLandmarks.empty(c, n)
             record.status[:], record.reason[:] = "invalid", f"camera {c} is not in {layout.sequence_meta(s, q)}"
@@ -106,7 +101,7 @@ class Landmarks3D(Step):
         cams = sequence_cameras(layout, s, q)
         return [layout.cameras_file(s), layout.sequence_meta(s, q),
                 *(layout.landmarks_2d(s, q, c) for c in cams),
-                *(layout.images_dir(s, q, c, params.downscale) for c in cams),
+                *(layout.images_dir(s, q, c, params.detection.downscale) for c in cams),
                 *(layout.mattes_dir(s, q, c) for c in cams)]
 
     def outputs(self, layout: Layout, item: Item, params: LandmarksConfig) -> list[Path]:
@@ -127,17 +122,17 @@ class Landmarks3D(Step):
         serials = sequence_cameras(layout, s, q)
         cameras = subject_cameras_in_order(layout, s, serials)
         records = [CameraLandmarks.load(layout.landmarks_2d(s, q, c)) for c in serials]
-        models = face_models(p.models_dir)
-        loaders = [_image_loader(layout, s, q, c, p.downscale) for c in serials]
+        models = face_models(p.detection.models_dir)
+        loaders = [_image_loader(layout, s, q, c, p.detection.downscale) for c in serials]
 
         def refit(view: int, frame: int, box):
             try:
                 gray = to_gray(loaders[view](frame))
             except FrameUnavailable:
                 return None
-            scaled = type(box)(*(v / p.downscale for v in (box.left, box.top, box.right, box.bottom)))
-            points, confidence = fit_landmarks(gray, scaled, models, p.spread_scale)
-            return points * p.downscale, confidence
+            scaled = type(box)(*(v / p.detection.downscale for v in (box.left, box.top, box.right, box.bottom)))
+            points, confidence = fit_landmarks(gray, scaled, models, p.detection.spread_scale)
+            return points * p.detection.downscale, confidence
 
         def read_gray(view: int, frame: int):
             try:
@@ -149,7 +144,7 @@ class Landmarks3D(Step):
             alpha = read_alpha(layout.matte(s, q, serials[view], frame))
             return alpha if alpha is not None and alpha.shape == (cameras[view].height, cameras[view].width) else None
 
-        result = multiview_landmarks(records, cameras, meta.fps, p, refit, read_gray, p.downscale,
+        result = multiview_landmarks(records, cameras, meta.fps, p, refit, read_gray, p.detection.downscale,
                                      read_matte)
         result.landmarks.save(ctx.out(layout.landmarks_3d(s, q)))
         frame = p.sheet_frame if p.sheet_frame is not None else result.landmarks.n_frames // 2
@@ -219,7 +214,7 @@ def _warnings(result) -> list[str]:
 
 STEPS = (Landmarks2D(), Landmarks3D())
 
-STAGE = Stage(name="landmarks", help="68-point iBUG landmarks per view with dlib (per-point confidence, failures "
+STAGE = Stage(description="68-point iBUG landmarks per view with dlib (per-point confidence, failures "
               "recorded per frame), RANSAC multi-view triangulation with the calibration, refits and fills of "
               "missed views, smoothing that keeps the lips on time.",
               config=LandmarksConfig, steps=STEPS)

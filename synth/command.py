@@ -25,6 +25,6 @@ def _command(args: argparse.Namespace, config: SynthRigConfig) -> int:
     return 0
 
 
-STAGE = Stage(name="synth-rig", help="Generate a synthetic miniature rig recording (a FLAME-format head "
+STAGE = Stage(description="Generate a synthetic miniature rig recording (a FLAME-format head "
               "speaking TIMIT prompts, filmed by N cameras) and its ground truth.",
               config=SynthRigConfig, add_arguments=_arguments, command=_command)

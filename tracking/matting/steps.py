@@ -11,8 +11,6 @@ from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 from tracking.matting.config import MatteConfig
 
-CODE_VERSION = "1"
-
 
 def plate_paths(layout: Layout, subject: str, camera: str) -> list[Path]:
     folder = layout.capture_image(subject, "background", camera, 0).parent
@@ -22,7 +20,8 @@ def plate_paths(layout: Layout, subject: str, camera: str) -> list[Path]:
 class Matte(Step):
     name = "matte"
     help = "alpha matte of every frame of a camera from its background plates (difference model, trimap, pymatting)"
-    version = CODE_VERSION
+    version = "1"
+    """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject", "sequence", "camera")
     config = MatteConfig
     after = ("ingest-sequence", "ingest-captures")
@@ -102,6 +101,6 @@ def _limit_threads(n: int) -> None:
 
 STEPS = (Matte(),)
 
-STAGE = Stage(name="matte", help="Alpha mattes from the background plates: a noise- and shadow-aware difference "
+STAGE = Stage(description="Alpha mattes from the background plates: a noise- and shadow-aware difference "
               "model, a trimap, pymatting refinement at the boundary, temporal stabilisation (or a learned model).",
               config=MatteConfig, steps=STEPS)

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from capture.align.config import SplitConfig
-from capture.align.splits import Candidate, candidates_of, deal, make_splits
 from capture.prompts import load_prompts
+from capture.split.config import SplitConfig
+from capture.split.splits import Candidate, candidates_of, deal, make_splits
 from gsdata.records.sequence import SequenceMeta
 
 

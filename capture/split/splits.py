@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capture.align.config import SplitConfig
 from capture.prompts import CATEGORIES, PromptCorpusError, normalise_words, prompt_by_id
+from capture.split.config import SplitConfig
 
 
 @dataclass(frozen=True)

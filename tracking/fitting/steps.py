@@ -12,29 +12,15 @@ from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 from tracking.fitting.config import TrackConfig
 
-CODE_VERSION = "2"
-
-
-MODEL_FIELDS = ("flame_dir", "teeth")
-SEQUENCE_FIELDS = ("frame_steps", "global_epochs", "global_batch", "global_steps", "frame_lr_scale",
-                   "global_lr_scale", "qa_lmk_px",
-                   "qa_silhouette_iou", "qa_photo", "sheet_frame")
-"""Fields only sequential tracking, its global refinement and QA read (track-subject ignores them)."""
-EXPORT_FIELDS = ("val_camera",)
-
-
-def _only(params: dict, fields: tuple[str, ...]) -> dict:
-    return {k: v for k, v in params.items() if k in fields}
-
 
 class FlameModel(Step):
     name = "flame-model"
     help = "the head model tracking fits: the configured FLAME-format folder, teeth added"
-    version = CODE_VERSION
+    version = "2"
+    """Bump when this step's outputs change for the same inputs and params."""
     config = TrackConfig
 
-    def key_params(self, params: dict) -> dict:
-        return _only(params, MODEL_FIELDS)
+    reads = ("model",)
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         folder = configured_flame_dir(params)
@@ -47,7 +33,7 @@ class FlameModel(Step):
         from tracking.fitting.model import prepare_model, write_model
 
         p = ctx.params
-        model = prepare_model(configured_flame_dir(p), p.teeth)
+        model = prepare_model(configured_flame_dir(p), p.model.teeth)
         write_model(model, ctx.out(ctx.layout.flame_model_dir))
         warnings = [model.source] if model.synthetic else []
         ctx.report(metrics={"n_vertices": model.assets.n_vertices, "n_faces": model.assets.n_faces,
@@ -57,8 +43,8 @@ class FlameModel(Step):
 
 def configured_flame_dir(params: TrackConfig) -> Path | None:
     """The FLAME folder: the config's flame_dir, else $GSDATA_FLAME_DIR, else None (tracking cannot run)."""
-    if params.flame_dir is not None:
-        return Path(params.flame_dir)
+    if params.model.flame_dir is not None:
+        return Path(params.model.flame_dir)
     env = os.environ.get("GSDATA_FLAME_DIR")
     return Path(env) if env else None
 
@@ -74,13 +60,12 @@ def _sequence_inputs(layout: Layout, s: str, q: str, downscale: int) -> list[Pat
 class TrackSubject(Step):
     name = "track-subject"
     help = "FLAME shape, per-vertex albedo and SH lighting of a subject from frames spread over its sequences"
-    version = CODE_VERSION
+    version = "2"
     axes = ("subject",)
     config = TrackConfig
     after = ("flame-model", "landmarks-3d", "matte", "calibrate")
 
-    def key_params(self, params: dict) -> dict:
-        return {k: v for k, v in params.items() if k not in (*MODEL_FIELDS, *SEQUENCE_FIELDS, *EXPORT_FIELDS)}
+    ignores = ("model", "sequence", "export")
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s = item.subject
@@ -104,13 +89,12 @@ class TrackSubject(Step):
 class Track(Step):
     name = "track"
     help = "FLAME fit of every frame of a sequence: sequential from the previous frame, then a global refinement"
-    version = CODE_VERSION
+    version = "2"
     axes = ("subject", "sequence")
     config = TrackConfig
     after = ("track-subject",)
 
-    def key_params(self, params: dict) -> dict:
-        return {k: v for k, v in params.items() if k not in (*MODEL_FIELDS, *EXPORT_FIELDS)}
+    ignores = ("model", "export")
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s, q = item.subject, item.sequence
@@ -131,13 +115,12 @@ class Track(Step):
 class TrackExport(Step):
     name = "track-export"
     help = "GaussianAvatars-ready folder of a subject: undistorted images, fg_masks, flame_param, transforms"
-    version = CODE_VERSION
+    version = "2"
     axes = ("subject",)
     config = TrackConfig
     after = ("track", "split")
 
-    def key_params(self, params: dict) -> dict:
-        return _only(params, EXPORT_FIELDS)
+    reads = ("export",)
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s = item.subject
@@ -168,7 +151,7 @@ def _progress(ctx: RunContext):
 
 STEPS = (FlameModel(), TrackSubject(), Track(), TrackExport())
 
-STAGE = Stage(name="track", help="Multi-view FLAME tracking in VHAP's stages: rigid, landmarks, silhouette and "
+STAGE = Stage(description="Multi-view FLAME tracking in VHAP's stages: rigid, landmarks, silhouette and "
               "colour with SH lighting; shape once per subject; sequential per-frame tracking and a global "
               "temporal refinement; NeRSemble tracking.npz, GaussianAvatars flame_param and export.",
               config=TrackConfig, steps=STEPS)

@@ -22,6 +22,6 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
     return run_eval(args.root, args.gt, args.stage, item_filter(args), as_json=args.json)
 
 
-STAGE = Stage(name="eval", help="Judge each stage's outputs against a synthetic rig's ground truth (the only "
+STAGE = Stage(description="Judge each stage's outputs against a synthetic rig's ground truth (the only "
               "reader of it); prints every metric, or JSON with --json.",
               config=NoParams, add_arguments=_arguments, command=_command)

@@ -1,0 +1,1 @@
+"""Dataset splits: avatar / train / val / test sequences per subject."""
