@@ -132,6 +132,15 @@ class Layout:
         base = self.subject_dir(subject) / "export" / fmt
         return base / check_id("sequence", sequence) if sequence else base
 
+    def colmap_export(self, subject: str) -> tuple[Path, Path]:
+        """(binary model folder, text model folder) of the COLMAP export."""
+        base = self.export_dir(subject, "colmap")
+        return base / "sparse" / "0", base / "text"
+
+    def nersemble_camera_params(self, subject: str) -> Path:
+        """NeRSemble's calibration/camera_params.json, as their loader reads it."""
+        return self.export_dir(subject, "nersemble") / "camera_params.json"
+
     # -- sequences ---------------------------------------------------------------------------
     def sequences_dir(self, subject: str) -> Path:
         return self.subject_dir(subject) / "sequences"

@@ -20,20 +20,12 @@ class CalibrationConfig:
     distortion: DistortionModel = DistortionModel.OPENCV5
     """Lens model estimated for every camera."""
     fixed_coeffs: tuple[str, ...] = ("k3",)
-    """Distortion coefficients of the model held at 0 (names from k1, k2, p1, p2, k3, k4, k5, k6). With long
-    lenses (the rig's ~30 deg field of view, normalised radius <= 0.27) k3 moves a corner by < 0.01 px but
-    trades off against k1, k2 and the focal length. Tangential terms must be free: with |p| <= 5e-4 (the
-    synthetic lenses) holding p1, p2 at 0 leaves the worst camera 1.4-1.9 px off in principal point and
-    0.07-0.09 deg in rotation however precise the corners. That was the default while the corners had
-    ~0.08 px noise per axis, which needed ~160 board poses before freeing p1, p2 paid; with the refined
-    corners (refine_corners, 0.010-0.013 px RMS) 40 poses suffice. Worst camera of 4 over 6 seeds, 40 poses,
-    corners with 0.015 px noise per axis: 0.015 deg median, 0.026 worst, against 0.083 and 0.097 with p1, p2
-    held; the CI rig: 0.014 deg."""
+    """Distortion coefficients of the model held at 0 (names from k1, k2, p1, p2, k3, k4, k5, k6). Hold k3 with long
+    lenses (it trades off against k1, k2 and the focal length); keep p1, p2 free (docs/tuning.md)."""
     refine_corners: bool = True
     """Move every detected corner to where a blurred-saddle model of its two edges, fitted in linear light
-    over bands along the board's grid lines, puts it (capture.calibration.refine). On the synthetic rig
-    (views under 60 deg) this takes the corners' error from 0.117 to 0.010 px RMS; off, the
-    CharucoDetector's own cornerSubPix positions are used."""
+    over bands along the board's grid lines, puts it (capture.calibration.refine); off: the
+    CharucoDetector's cornerSubPix positions."""
     min_corners_per_view: int = 8
     """Board corners a view needs (not all on one board row or column) to be used."""
     min_views_per_camera: int = 4

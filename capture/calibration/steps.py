@@ -49,16 +49,6 @@ def picture_file(layout: Layout, subject: str, name: str) -> Path:
     return layout.report(Calibrate.name, subject, suffix=f".{name}.png")
 
 
-def colmap_dirs(layout: Layout, subject: str) -> tuple[Path, Path]:
-    """(binary model folder, text model folder) of the COLMAP export."""
-    base = layout.export_dir(subject, "colmap")
-    return base / "sparse" / "0", base / "text"
-
-
-def nersemble_file(layout: Layout, subject: str) -> Path:
-    return layout.export_dir(subject, "nersemble") / "camera_params.json"
-
-
 def read_charuco_images(layout: Layout, subject: str, serials: list[str]) -> dict[str, list[np.ndarray | None]]:
     """serial -> RGB uint8 image per board pose frame (None where the camera has no image of that frame).
 
@@ -129,10 +119,10 @@ class Calibrate(Step):
         serials = read_rig(layout.rig_file(subject)).serials
         calibration = calibrate(read_charuco_images(layout, subject, serials), config=config)
         calibration.write_cameras_json(ctx.out(layout.cameras_file(subject)))
-        binary, text = colmap_dirs(layout, subject)
+        binary, text = layout.colmap_export(subject)
         calibration.write_colmap(ctx.out(binary), binary=True)
         calibration.write_colmap(ctx.out(text), binary=False)
-        calibration.write_nersemble(ctx.out(nersemble_file(layout, subject)))
+        calibration.write_nersemble(ctx.out(layout.nersemble_camera_params(subject)))
         calibration.write_transforms(ctx.out(layout.export_dir(subject, "transforms")))
         calibration.report.write(ctx.out(report_file(layout, subject)))
         _write_corners(ctx.out(corners_file(layout, subject)), calibration.corners)

@@ -14,7 +14,7 @@ import pytest
 from conftest import run_cli
 
 from capture.calibration.exports import read_nersemble, read_transforms_world_2_cam
-from capture.calibration.steps import colmap_dirs, corners_file, nersemble_file, picture_file, report_file
+from capture.calibration.steps import corners_file, picture_file, report_file
 from gsdata import schema
 from gsdata.layout import Layout
 from gsdata.records.cameras import read_cameras_json
@@ -107,7 +107,7 @@ def test_corner_noise_is_measured_against_the_true_corners(rig, root):
 def test_exports_read_back(root):
     layout = Layout(root)
     cameras = read_cameras_json(layout.cameras_file("S1"))
-    binary, text = colmap_dirs(layout, "S1")
+    binary, text = layout.colmap_export("S1")
     assert (binary / "cameras.bin").exists() and (text / "cameras.txt").exists()
     for folder in (binary, text):
         reconstruction = pycolmap.Reconstruction(str(folder))
@@ -117,7 +117,7 @@ def test_exports_read_back(root):
             assert np.allclose(image.cam_from_world().matrix(), camera.world_2_cam.matrix[:3], atol=1e-9)
             params = reconstruction.cameras[image.camera_id].params
             assert np.allclose(params[:4], [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] + 0.5, camera.K[1, 2] + 0.5])
-    poses, Ks = read_nersemble(nersemble_file(layout, "S1"))
+    poses, Ks = read_nersemble(layout.nersemble_camera_params("S1"))
     assert set(poses) == set(cameras)
     for serial, camera in cameras.items():
         assert poses[serial].allclose(camera.world_2_cam, atol=1e-12) and np.allclose(Ks[serial], camera.K)

@@ -30,9 +30,7 @@ class SequenceConfig:
     `track-subject`."""
 
     frame_steps: int = 30
-    """Steps per frame of sequential tracking, started from the previous frame. The expression has to follow
-    speech in these steps: CI rig, first 40 frames of SA1, vertex error 0.97 mm at 20 steps, 0.80 at 30, 0.77
-    at 35, 0.80 at 50 (time per frame in proportion); a larger rate instead (frame_lr_scale 3.5) is worse."""
+    """Steps per frame of sequential tracking, started from the previous frame (time per frame in proportion)."""
     global_epochs: int = 1
     """Epochs of the global temporal refinement over all frames of a sequence (0 turns it off)."""
     global_batch: int = 8
@@ -76,9 +74,8 @@ class TrackConfig:
     downscale: int = 2
     """Image pyramid level (1, 2 or 4) the silhouette and colour terms compare against."""
     shape_frames: int = 8
-    """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed). On the CI
-    rig (with the silhouette weights below, before lr_shape_photo) 8 frames tracked SA1 to 2.8 mm against 3.6 mm
-    with 4; the subject stage's time grows in proportion."""
+    """Frames per subject, spread over its sequences, on which shape is fitted (then held fixed); the subject
+    stage's time grows in proportion."""
     rigid_steps: int = 100
     """Steps of the rigid stage (rotation + translation from the 3D landmarks)."""
     landmark_steps: int = 200
@@ -87,11 +84,7 @@ class TrackConfig:
     """Steps of each silhouette-only round on the shape frames (before colour: the mattes are unbiased where
     the detector's landmarks are not)."""
     silhouette_sigmas_px: tuple[float, ...] = (3.0,)
-    """Soft-silhouette widths of the silhouette rounds, coarse to fine (pyramid-image pixels). One coarse round:
-    it takes the rigid pose out of the landmarks' depth bias (CI rig shape frames: 3.04 -> 2.35 mm); a finer
-    one (1.5) fits the outline of the still-wrong landmark-stage shape by turning the head 1.8 deg in yaw and
-    moving it 2.3 mm sideways (3.91 mm), an offset the colour rounds then only partly undo (2.45 mm at their
-    end against 1.29 mm without the fine round)."""
+    """Soft-silhouette widths of the silhouette rounds, coarse to fine (pyramid-image pixels, > 0)."""
     sigma_px: float = 0.7
     """Soft-silhouette width of the colour and tracking stages (pyramid-image pixels)."""
     texture_steps: int = 20
@@ -100,9 +93,7 @@ class TrackConfig:
     """Steps of the colour + silhouette stage on the shape frames (shape, texture, lighting, all per-frame)."""
     photo_rounds: int = 5
     """Rounds of (albedo re-sampled at the current geometry, texture steps, colour steps): each round's albedo
-    is registered to a better geometry than the last. CI rig shape frames, vertex error after rounds 3, 4, 5, 6:
-    0.84, 0.75, 0.71, 0.67 mm (neutral shape after alignment 0.69, 0.57, 0.50, 0.45); all three sequences
-    tracked 1.12 mm after 3 rounds, 0.97 mm after 5 (with frame_steps 20). Each round costs ~1/6 of the stage."""
+    is registered to a better geometry than the last. Each round costs ~1/6 of the subject stage."""
     photo_lr_scale: float = 1.0
     """Learning rates of the subject's colour stage as a fraction of the rates below (it starts from the
     landmark and silhouette fit; larger steps let the albedo and the geometry trade misalignment)."""
@@ -115,11 +106,8 @@ class TrackConfig:
     lr_shape: float = 1e-2
     """Adam learning rate of shape coefficients."""
     lr_shape_photo: float = 8e-2
-    """Adam learning rate of shape coefficients in the subject's colour rounds. The images, not the detector's
-    biased points, fix shape there, and at lr_shape the coefficients move too little in the rounds' steps
-    (CI rig shape frames after 3 rounds: 1e-2 -> 1.29 mm vertex error, 1.22 mm neutral-shape error after
-    alignment; 4e-2 -> 0.90 / 0.82; 8e-2 -> 0.84 / 0.69). The landmark stage keeps lr_shape: its shape is only
-    the colour rounds' start (lr_shape 3e-2 in both stages: 1.07 / 0.93)."""
+    """Adam learning rate of shape coefficients in the subject's colour rounds (the images, not the detector's
+    biased points, fix shape there). The landmark stage keeps lr_shape."""
     lr_texture: float = 2e-2
     """Adam learning rate of the per-vertex albedo and the SH lighting."""
     lr_final_scale: float = 0.05
@@ -130,11 +118,9 @@ class TrackConfig:
     """Weight of the 2D landmark term once colour and silhouette take over: the detector's points are biased
     by a few pixels, the images are not."""
     w_landmark_contour: float = 0.0
-    """Factor on the 2D weight of the 17 jaw-contour points (iBUG 0-16). The detector puts them on the
-    outline each camera sees, while the embedding holds them at fixed points of the mesh, so no one offset
-    per point can reconcile the views; the silhouette fits the outline instead. Measured on the CI rig
-    (SA1 + SA2): 1.0 gives 2.99 mm vertex error, 0.0 gives 2.44 mm (landmark reprojection 3.59 -> 3.02 px
-    against the true points, jaw 1.22 -> 1.10 deg)."""
+    """Factor on the 2D weight of the 17 jaw-contour points (iBUG 0-16), in [0, 1]: the detector puts them on the
+    outline each camera sees while the embedding holds them at fixed mesh points, so the silhouette fits the
+    outline instead."""
     w_landmark_3d: float = 1.0
     """Weight of the 3D landmark term (triangulated points, in mm^2 / 10)."""
     landmark_offsets: bool = True
@@ -147,13 +133,10 @@ class TrackConfig:
     lr_landmark_offset: float = 1e-3
     """Adam learning rate of the landmark offsets (metres)."""
     w_silhouette: float = 0.5
-    """Weight of the silhouette term (squared alpha difference against the matte) in the silhouette rounds.
-    The outline depends on the whole head, whose shape the landmarks do not fix: a strong weight turns the
-    head to fit a wrong outline (CI rig, weight 3: the face 2.6 deg off in yaw and 3 mm sideways, 4.3 mm
-    face error at the shape frames; 0.5: 3.6 mm with 4 frames, 2.9 mm with 8)."""
+    """Weight of the silhouette term (squared alpha difference against the matte) in the silhouette rounds; a
+    strong weight turns the head to fit the outline of a still-wrong shape."""
     w_silhouette_photo: float = 0.5
-    """Weight of the silhouette term once colour takes over (the subject's colour rounds and tracking);
-    tracking error is the same at 3 and at 0.5, jitter lower at 0.5 (2.0 against 2.4)."""
+    """Weight of the silhouette term once colour takes over (the subject's colour rounds and tracking)."""
     w_photo: float = 30.0
     """Weight of the photometric term (mean absolute colour difference over covered pixels), VHAP's 30."""
     w_shape_reg: float = 1e-3

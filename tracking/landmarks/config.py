@@ -38,37 +38,23 @@ class LandmarksConfig:
     """Inlier views a 3D point needs."""
     oblique_power: float = 0.0
     """Triangulate twice: the second time, each view's point confidences are scaled by the cosine between the
-    face's forward direction (from the first) and the direction to that camera, to this power (0: once, no
-    scaling). dlib's points shift consistently in oblique views; with every oblique camera on one side (CI rig,
-    cameras at 45, 22.5 and 0 deg) the raw 3D median error is 4.78 mm at 0, 4.47 at 2, 4.31 at 4, 4.23 at 8.
-    Off by default: on the same rig, tracking from the power-8 points fitted a shape that holds the jaw 0.9 deg
-    more closed throughout (jaw error 0.65 -> 1.04 deg, vertex error 0.83 -> 0.85 mm), though its rigid pose
-    and shape alone were closer to the truth."""
+    face's forward direction (from the first) and the direction to that camera, to this power (>= 0; 0: once,
+    no scaling)."""
     photo_depth: bool = True
     """Move each 3D landmark along the rays of the views that see the face most squarely to the depth where the
     neighbouring views see the same surface patch (photo_depth.py); the jaw contour only where the first of
-    those views has a matte. All 68 points' median error, triangulated -> refined: CI rig (cameras at -45,
-    -22.5 and 0 deg working, +22.5 missing; 3 sentences) 4.78 -> 2.17 mm (inner 51: 3.78 -> 1.93 mm);
-    16-camera rig (2 sentences) 3.84 -> 1.94 mm. Tracking on the CI rig from refined points (one reference,
-    before the mouth mask): vertex error 0.83 -> 0.70 mm, jaw 0.65 -> 0.52 deg."""
+    those views has a matte."""
     photo_range_mm: float = 15.0
     """Depths searched: the triangulated depth plus or minus this."""
     photo_step_mm: float = 0.5
-    """Spacing of the searched depths (a parabola through the peak refines within one step; 0.25 gave the
-    same errors on the CI rig)."""
+    """Spacing of the searched depths, mm (a parabola through the correlation peak refines within one step)."""
     photo_patch_radius_px: int = 3
     """Half-width in samples of the correlated patch (at the fine scale one reference pixel apart, at the coarse
-    one two). On the CI rig radius 1/2/3/4/5 gave all-68 medians of 2.40/2.12/2.18/2.23/2.44 mm (min NCC 0.5):
-    a larger patch matches worse on the curved face, a smaller one finds look-alikes. Against a neighbour
-    showing another surface (tests/tracking/test_landmarks_photo_depth.py) radius 2 moved 23% of the points
-    at min NCC 0.5 and 4% at 0.7, radius 3 6% at 0.5 and 0.7% at 0.6: radius 3 at 0.6 is the safe pair."""
+    one two): larger matches worse on the curved face, smaller finds look-alikes."""
     photo_max_angle_deg: float = 35.0
-    """Only views within this angle of the reference view (seen from the face) are matched: adding the CI rig's
-    45 deg view to its 22.5 deg one raised the median from 2.23 to 2.75 mm (the patch's perspective changes too
-    much that far round)."""
+    """Only views within this angle (degrees, seen from the face) of the reference view are matched."""
     photo_min_ncc: float = 0.6
-    """Correlation peak (mean over views and patch scales) a point needs to move (radius 3: 0.5/0.6 gave
-    2.18/2.19 mm on the CI rig; see photo_patch_radius_px for what it guards against)."""
+    """Correlation peak (mean over views and patch scales, in [-1, 1]) a point needs to move."""
     photo_lip_depth_mm: float = 6.0
     """Each inner-lip point (60-67) may only move to depths (along the reference camera's axis) within this of
     the outer-lip point across the lip from it: with the mouth open, dlib puts the inner lips on the teeth's
@@ -76,12 +62,9 @@ class LandmarksConfig:
     photo_references: int = 3
     """Views whose rays the points move along, each with its own dlib points: the refined points are averaged
     over them (the jaw contour's from the first only: each view outlines another line on the face). The first
-    is the view that sees the face most squarely, the others must be within photo_reference_angle_deg of it.
-    16-camera rig: 1/2/3 references gave 2.03/1.98/1.94 mm over all 68 points."""
+    is the view that sees the face most squarely, the others must be within photo_reference_angle_deg of it."""
     photo_reference_angle_deg: float = 18.0
-    """How far (seen from the face) a further reference view may be from the first: on the CI rig, averaging in
-    the 22.5 deg view's points raised the median from 2.17 to 2.25 mm (dlib's points drift in oblique views);
-    on the 16-camera rig the 15 deg views lowered it."""
+    """How far (degrees, seen from the face) a further reference view may be from the first."""
     photo_max_neighbours: int = 4
     """Views matched per frame at most (the closest in angle to the reference)."""
     refit_missing_views: bool = True
