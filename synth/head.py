@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 
+from gsdata.media.image import write_png
 from gsdata.media.srgb import linear_to_srgb, srgb_to_linear
 from synth.expressions import N_EXPR, N_SHAPE
 from synth.head_layout import FaceLayout, face_layout
@@ -193,8 +194,7 @@ def write_head(head: SyntheticHead, folder: str | Path) -> Path:
     folder = Path(folder)
     save_flame_dir(head.assets, folder)
     encoded = np.round(linear_to_srgb(head.texture) * 65535.0).astype(np.uint16)
-    if not cv2.imwrite(str(folder / TEXTURE_FILE), encoded[:, :, ::-1]):
-        raise HeadFileError(f"{folder / TEXTURE_FILE}: could not write the texture")
+    write_png(folder / TEXTURE_FILE, encoded)
     np.savez_compressed(folder / WRINKLES_FILE, wrinkles=head.wrinkles)
     np.save(folder / UV_FILE, head.uv)
     np.save(folder / LIP_RINGS_FILE, np.array([head.lip_rings.upper, head.lip_rings.lower], dtype=np.int64))

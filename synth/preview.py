@@ -13,6 +13,7 @@ import numpy as np
 from capture.demosaic import demosaic, linear_to_srgb8
 from capture.raw import read_raw
 from capture.recording import RecordingLayout, read_frames_csv
+from gsdata.media.image import write_png
 from synth.truth import TruthLayout
 
 
@@ -101,10 +102,10 @@ def write_previews(out: Path, rec: RecordingLayout, truth: TruthLayout, sequence
         first = sequence_takes[0]
         n = len(np.load(truth.flame(first))["frame_times_s"])
         path = folder / "cameras.png"
-        cv2.imwrite(str(path), contact_sheet(rec, first, serials, n // 2))
+        write_png(path, contact_sheet(rec, first, serials, n // 2)[..., ::-1])
         written.append(path)
     for take in sequence_takes:
         path = folder / f"mouth_{take}.png"
-        cv2.imwrite(str(path), mouth_plot(truth, take))
+        write_png(path, mouth_plot(truth, take)[..., ::-1])
         written.append(path)
     return written

@@ -8,7 +8,6 @@ order and in parallel, each with its own seeded noise.
 from __future__ import annotations
 
 import functools
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 import torch
 
 from capture.recording import FrameRecord, write_frames_csv
+from gsdata.media.image import write_png
 from synth.boards import ColourResponse
 from synth.cameras import SimCamera
 from synth.sensor import mosaic_rggb, write_dng, write_raw
@@ -242,7 +242,7 @@ def film(job: CameraJob) -> CameraTakeResult:
             if job.matte_dir:
                 matte = np.zeros((camera.height, camera.width), np.uint16)
                 matte[reach] = np.round(np.clip(alpha[..., 0], 0.0, 1.0) * 65535)
-                cv2.imwrite(os.path.join(job.matte_dir, f"{k:05d}.png"), matte, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                write_png(Path(job.matte_dir) / f"{k:05d}.png", matte, compression=1)
         else:
             observed = np.clip(job.colour.apply(job.images[k].astype(np.float32)), 0.0, 1.0)
         bayer = mosaic_rggb(observed, rng, exposure_us=job.exposure_ms * 1000.0)
