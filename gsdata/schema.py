@@ -24,6 +24,7 @@ KINDS = (
     "ingest-source",
     "ingest-manifest",
     "cameras",
+    "calibration-report",
     "sequence-meta",
     "alignment",
     "tracking-manifest",

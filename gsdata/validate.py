@@ -14,7 +14,7 @@ def expected_kind(rel: str) -> str | None:
     parts = rel.split("/")
     name = parts[-1]
     if parts[0] == "reports":
-        return "stage-report"
+        return "calibration-report" if name.endswith(".calibration.json") else "stage-report"
     if rel == "dataset.json":
         return "dataset"
     if parts[0] == "release" and name == "manifest.json" and len(parts) == 3:

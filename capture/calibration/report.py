@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +12,7 @@ import numpy as np
 
 from capture.calibration.bundle import RoundStats
 from capture.calibration.validate import HeldOut
-from gsdata import atomic
+from gsdata import schema
 
 PERCENTILES = (50, 90, 95, 99)
 
@@ -58,11 +57,9 @@ class CalibrationReport:
     def to_dict(self) -> dict[str, Any]:
         return _finite(dataclasses.asdict(self))
 
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2) + "\n"
-
     def write(self, path: Path) -> None:
-        atomic.write_text(Path(path), self.to_json())
+        """Validate against schemas/calibration-report.v1.json and write atomically (with the "schema" field)."""
+        schema.write(Path(path), "calibration-report", self.to_dict())
 
 
 def _finite(value: Any) -> Any:

@@ -29,7 +29,7 @@ from gsdata.step import Item, RunContext, Step
 if TYPE_CHECKING:
     from capture.calibration.calibrate import UsedCorners
 
-CODE_VERSION = "3"
+CODE_VERSION = "4"
 PICTURES = ("residual_histograms", "camera_frustums")
 
 

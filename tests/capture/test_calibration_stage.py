@@ -64,7 +64,7 @@ def test_the_step_writes_cameras_report_and_pictures(root):
     for picture in stage_report["pictures"]:
         image = cv2.imread(str(layout.absolute(picture)))
         assert image is not None and image.shape[0] >= 200 and image.std() > 5
-    report = json.loads(report_file(layout, "S1").read_text())
+    report = schema.read(report_file(layout, "S1"), "calibration-report")
     assert [c["serial"] for c in report["cameras"]] == list(cameras)
     assert all(c["views_used"] >= 10 for c in report["cameras"])
     assert report["rms_px"] == pytest.approx(metrics["reproj_rms_px"])
