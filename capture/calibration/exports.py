@@ -14,6 +14,7 @@ import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from capture.calibration.camera import CalibratedCamera, opencv_pose
@@ -24,6 +25,8 @@ from gsdata.pose import Convention, Direction, Pose
 COLMAP_PIXEL_OFFSET = 0.5
 # COLMAP camera model ids (colmap/src/colmap/sensor/models.h).
 COLMAP_MODELS = {"PINHOLE": 1, "OPENCV": 4, "FULL_OPENCV": 6}
+NERSEMBLE_RESAMPLE = "resample.json"
+"""Beside camera_params.json: what turns each lens image into one that its shared intrinsics describe."""
 
 
 class ExportError(ValueError):
@@ -131,41 +134,91 @@ def write_colmap(folder: Path, cameras: Mapping[str, CalibratedCamera], binary: 
 def write_nersemble(path: Path, cameras: Mapping[str, CalibratedCamera]) -> None:
     """NeRSemble calibration/camera_params.json: {"world_2_cam": {serial: 4x4 OpenCV}, "intrinsics": 3x3}.
 
-    NeRSemble shares one K across cameras. When every camera has the same K (to 1e-9) "intrinsics" is that
-    3x3; otherwise it is {serial: 3x3}, so a reader that expects one matrix fails loudly instead of using
-    the wrong one. Distortion, which NeRSemble's undistorted images do not need, goes to "distortion"
-    {serial: OpenCV (k1, k2, p1, p2, k3[, k4, k5, k6])}.
+    NeRSemble's reader (nersemble-data ``load_camera_calibration``) builds one dreifus ``Intrinsics`` from
+    "intrinsics" for every camera, so that is :func:`shared_pinhole`'s K, and the images it goes with are
+    each camera's lens image resampled to it (:func:`resample_maps`). What the resampling needs from our
+    calibration (each camera's own K, distortion and size) goes beside it, in resample.json; cameras.json
+    keeps the full per-camera calibration.
     """
-    Ks = [camera.K for camera in cameras.values()]
-    shared = all(np.allclose(K, Ks[0], rtol=0.0, atol=1e-9) for K in Ks)
-    doc = {"world_2_cam": {s: c.world_2_cam.matrix.tolist() for s, c in cameras.items()},
-           "intrinsics": Ks[0].tolist() if shared else {s: c.K.tolist() for s, c in cameras.items()},
-           "distortion": {s: c.dist.tolist() for s, c in cameras.items()}}
-    atomic.write_text(Path(path), json.dumps(doc, indent=2) + "\n")
+    path = Path(path)
+    K = shared_pinhole(cameras)
+    doc = {"world_2_cam": {s: c.world_2_cam.matrix.tolist() for s, c in cameras.items()}, "intrinsics": K.tolist()}
+    atomic.write_text(path, json.dumps(doc, indent=2) + "\n")
+    resample = {"target": "intrinsics of camera_params.json (pinhole, integer pixel centres)",
+                "remap": "cv2.initUndistortRectifyMap(K, distortion, None, intrinsics, (width, height), "
+                         "cv2.CV_32FC1), then cv2.remap(lens_image, map_x, map_y, cv2.INTER_LINEAR)",
+                "cameras": {s: {"width": c.width, "height": c.height, "K": c.K.tolist(), "distortion": c.dist.tolist()}
+                            for s, c in cameras.items()}}
+    atomic.write_text(path.with_name(NERSEMBLE_RESAMPLE), json.dumps(resample, indent=2) + "\n")
 
 
-def read_nersemble(path: Path) -> tuple[dict[str, Pose], dict[str, np.ndarray]]:
-    """camera_params.json -> (serial -> OpenCV world_2_cam Pose, serial -> K (3,3))."""
+def read_nersemble(path: Path) -> tuple[dict[str, Pose], np.ndarray]:
+    """camera_params.json -> (serial -> OpenCV world_2_cam Pose, the shared K (3,3))."""
     doc = json.loads(Path(path).read_text())
     for key in ("world_2_cam", "intrinsics"):
         if key not in doc:
             raise ExportError(f"{path}: missing {key!r}")
     poses = {s: opencv_pose(np.array(m)) for s, m in doc["world_2_cam"].items()}
-    intrinsics = doc["intrinsics"]
-    Ks = ({s: np.array(intrinsics[s]) for s in poses} if isinstance(intrinsics, dict)
-          else dict.fromkeys(poses, np.array(intrinsics)))
-    return poses, Ks
+    K = np.asarray(doc["intrinsics"], dtype=np.float64) if isinstance(doc["intrinsics"], list) else None
+    if K is None or K.shape != (3, 3):
+        raise ExportError(f"{path}: 'intrinsics' must be one 3x3 matrix shared by every camera")
+    return poses, K
+
+
+def pinhole_K(width: int, height: int, focal: float) -> np.ndarray:
+    """A pinhole K with one focal length and the principal point at the image centre (integer pixel centres)."""
+    return np.array([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def centred_pinhole(camera: CalibratedCamera) -> CalibratedCamera:
+    """The camera GaussianAvatars' reader assumes, for ``camera``'s images resampled by :func:`resample_maps`.
+
+    Same pose and size, no distortion, fx = fy and the principal point at the image centre. The focal length
+    is the mean of fx and fy: it keeps the sampling density of the lens image (no zoom, so the head keeps its
+    place in the frame up to the principal point's shift, a few pixels), where fx alone would squash y by
+    fy / fx. Idempotent.
+    """
+    focal = float(camera.K[0, 0] + camera.K[1, 1]) / 2.0
+    return CalibratedCamera(width=camera.width, height=camera.height, K=pinhole_K(camera.width, camera.height, focal),
+                            dist=np.zeros(5), world_2_cam=camera.world_2_cam, model=camera.model)
+
+
+def shared_pinhole(cameras: Mapping[str, CalibratedCamera]) -> np.ndarray:
+    """One pinhole K (3,3) for every camera, as NeRSemble shares it: the mean of the cameras' (fx + fy) / 2,
+    principal point at the centre. The cameras must have one image size."""
+    sizes = {(c.width, c.height) for c in cameras.values()}
+    if len(sizes) != 1:
+        raise ExportError(f"NeRSemble export: one intrinsics matrix needs one image size, the cameras have "
+                          f"{', '.join(f'{w}x{h}' for w, h in sorted(sizes))}")
+    (width, height), = sizes
+    focal = float(np.mean([(c.K[0, 0] + c.K[1, 1]) / 2.0 for c in cameras.values()]))
+    return pinhole_K(width, height, focal)
+
+
+def resample_maps(camera: CalibratedCamera, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap tables (H, W) float32 x and y taking ``camera``'s lens image to the undistorted pinhole image
+    of the same size and pose with intrinsics ``K``: pixel (u, v) of the result samples the lens image at
+    (map_x[v, u], map_y[v, u])."""
+    return cv2.initUndistortRectifyMap(camera.K, camera.dist, None, np.asarray(K, np.float64),
+                                       (camera.width, camera.height), cv2.CV_32FC1)
 
 
 def transform_entry(camera: CalibratedCamera, camera_index: int) -> dict[str, float | int | list]:
-    """The per-camera keys of a GaussianAvatars / VHAP transforms frame (OpenGL camera_to_world)."""
-    c2w = camera.world_2_cam.to(Convention.OPENGL).as_cam_2_world()
-    fx, fy = camera.K[0, 0], camera.K[1, 1]
+    """The per-camera keys of a GaussianAvatars / VHAP transforms frame (OpenGL camera_to_world).
+
+    They describe :func:`centred_pinhole` of ``camera``, the camera GaussianAvatars' reader builds from
+    transform_matrix and camera_angle_x alone (fovy = focal2fov(fov2focal(fovx, w), h), a symmetric frustum):
+    fl_x = fl_y, cx = w / 2 and cy = h / 2 in the +0.5 pixel convention, and camera_angle_y from the same
+    focal length. Images written beside must be resampled to it with :func:`resample_maps`.
+    """
+    pinhole = centred_pinhole(camera)
+    c2w = pinhole.world_2_cam.to(Convention.OPENGL).as_cam_2_world()
+    focal = float(pinhole.K[0, 0])
     return {"transform_matrix": c2w.matrix.tolist(),
-            "camera_angle_x": 2.0 * math.atan(camera.width / (2.0 * fx)),
-            "camera_angle_y": 2.0 * math.atan(camera.height / (2.0 * fy)),
-            "fl_x": float(fx), "fl_y": float(fy),
-            "cx": float(camera.K[0, 2] + COLMAP_PIXEL_OFFSET), "cy": float(camera.K[1, 2] + COLMAP_PIXEL_OFFSET),
+            "camera_angle_x": 2.0 * math.atan(camera.width / (2.0 * focal)),
+            "camera_angle_y": 2.0 * math.atan(camera.height / (2.0 * focal)),
+            "fl_x": focal, "fl_y": focal,
+            "cx": float(pinhole.K[0, 2] + COLMAP_PIXEL_OFFSET), "cy": float(pinhole.K[1, 2] + COLMAP_PIXEL_OFFSET),
             "w": camera.width, "h": camera.height, "camera_index": camera_index}
 
 
@@ -177,7 +230,7 @@ def write_transforms(folder: Path, cameras: Mapping[str, CalibratedCamera],
     A frame per (timestep, camera) with file_path images/{t:05d}_{c:02d}.png, fg_mask_path
     fg_masks/{t:05d}_{c:02d}.png, flame_param_path flame_param/{t:05d}.npz and :func:`transform_entry`'s
     keys; camera_index c is the camera's position in ``cameras``, and "camera_serials" lists them in that
-    order. The intrinsics are a pinhole's: images written beside must be undistorted with the same K.
+    order. The intrinsics are :func:`centred_pinhole`'s: images written beside must be resampled to it.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

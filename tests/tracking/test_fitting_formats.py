@@ -18,6 +18,7 @@ from capture.calibration.camera import CalibratedCamera
 from gsdata.pose import Convention, Direction, Pose
 from tracking.fitting.formats import (
     FlameFileError,
+    flame_param_arrays,
     read_flame_param,
     read_tracking_npz,
     write_canonical_flame_param,
@@ -324,6 +325,42 @@ def pinhole_K(frame: dict) -> np.ndarray:
     return np.array([[frame["fl_x"], 0.0, frame["cx"] - 0.5], [0.0, frame["fl_y"], frame["cy"] - 0.5], [0, 0, 1]])
 
 
+# GaussianAvatars' camera, rebuilt as its code builds it (scene/dataset_readers.py readCamerasFromTransforms,
+# scene/cameras.py Camera, utils/graphics_utils.py): from transform_matrix, camera_angle_x, w and h only.
+
+def fov2focal(fov: float, pixels: int) -> float:
+    return pixels / (2 * math.tan(fov / 2))
+
+
+def focal2fov(focal: float, pixels: int) -> float:
+    return 2 * math.atan(pixels / (2 * focal))
+
+
+def reader_projection(frame: dict, znear: float = 0.01, zfar: float = 100.0) -> np.ndarray:
+    """The (4, 4) full_proj_transform of GaussianAvatars' Camera (row vectors: clip = [x, 1] @ M)."""
+    c2w = np.array(frame["transform_matrix"], dtype=np.float64)
+    c2w[:3, 1:3] *= -1
+    w2c = np.linalg.inv(c2w)
+    R, T = w2c[:3, :3].T, w2c[:3, 3]
+    view = np.eye(4)
+    view[:3, :3], view[:3, 3] = R.T, T
+    fovx = frame["camera_angle_x"]
+    fovy = focal2fov(fov2focal(fovx, frame["w"]), frame["h"])
+    top, right = math.tan(fovy / 2) * znear, math.tan(fovx / 2) * znear
+    P = np.zeros((4, 4))
+    P[0, 0], P[1, 1] = znear / right, znear / top
+    P[3, 2], P[2, 2], P[2, 3] = 1.0, zfar / (zfar - znear), -(zfar * znear) / (zfar - znear)
+    return view.T @ P.T
+
+
+def reader_project(frame: dict, points: np.ndarray) -> np.ndarray:
+    """World points (N, 3) -> pixels (N, 2) (integer pixel centres) as the Gaussian rasteriser maps NDC
+    (ndc2Pix: ((ndc + 1) * size - 1) / 2)."""
+    clip = np.concatenate([points, np.ones((len(points), 1))], axis=1) @ reader_projection(frame)
+    ndc = clip[:, :2] / clip[:, 3:]
+    return ((ndc + 1.0) * [frame["w"], frame["h"]] - 1.0) / 2.0
+
+
 def centroid(image: np.ndarray, uv: np.ndarray, radius: int = 5) -> np.ndarray:
     u0, v0 = np.round(uv).astype(int)
     patch = image[v0 - radius:v0 + radius + 1, u0 - radius:u0 + radius + 1].astype(np.float64)
@@ -391,7 +428,11 @@ def test_export_frame_keys_and_cameras(exported) -> None:
             np.testing.assert_allclose(opencv_world_2_cam(frame), camera.world_2_cam.matrix, atol=1e-9)
             assert math.isclose(frame["fl_x"], frame["w"] / (2 * math.tan(frame["camera_angle_x"] / 2)), rel_tol=1e-9)
             assert math.isclose(frame["fl_y"], frame["h"] / (2 * math.tan(frame["camera_angle_y"] / 2)), rel_tol=1e-9)
-            np.testing.assert_allclose(pinhole_K(frame), camera.K, atol=1e-9)
+            # What the transforms say is the camera GaussianAvatars builds from camera_angle_x alone.
+            focal = fov2focal(frame["camera_angle_x"], frame["w"])
+            np.testing.assert_allclose(pinhole_K(frame), [[focal, 0, (frame["w"] - 1) / 2],
+                                                          [0, focal, (frame["h"] - 1) / 2], [0, 0, 1]], atol=1e-9)
+            assert focal == pytest.approx((camera.K[0, 0] + camera.K[1, 1]) / 2, rel=1e-12)
             image = cv2.imread(str(out / frame["file_path"]), cv2.IMREAD_COLOR)
             mask = cv2.imread(str(out / frame["fg_mask_path"]), cv2.IMREAD_UNCHANGED)
             assert image.shape == (frame["h"], frame["w"], 3)
@@ -430,9 +471,7 @@ def test_export_undistorts_to_the_pinhole(exported) -> None:
     worst_image = worst_mask = lens_shift = 0.0
     for frame in read_transforms(out)["val"] + read_transforms(out)["test"][:3]:
         camera = cameras[serials[frame["camera_index"]]]
-        w2c, K = opencv_world_2_cam(frame), pinhole_K(frame)
-        cam = world_points(camera) @ w2c[:3, :3].T + w2c[:3, 3]
-        pinhole = (cam[:, :2] / cam[:, 2:]) * [K[0, 0], K[1, 1]] + K[:2, 2]
+        pinhole = reader_project(frame, world_points(camera))
         _, distorted = blobs(camera)
         lens_shift = max(lens_shift, float(np.linalg.norm(distorted - pinhole, axis=1).max()))
         red = cv2.imread(str(out / frame["file_path"]), cv2.IMREAD_COLOR)[..., 2]
@@ -491,3 +530,123 @@ def test_export_rejects_inconsistent_inputs(tmp_path: Path) -> None:
         bare = make_sequence(n_vertices=None)
         export_gaussian_avatars(out, cameras, export_sequences(src, {"SEQA": bare}), "cam_b", set())
     assert not out.exists() and not any(tmp_path.glob(".*"))
+
+
+# -- the GaussianAvatars export seen through GaussianAvatars' camera: the tracked mesh against the fg_masks --
+
+MESH_W, MESH_H, MESH_F = 320, 220, 300.0
+MESH_SS = 4
+"""Supersampling of the silhouette rasteriser (alpha from the covered share of 4 x 4 samples)."""
+
+
+def mesh_cameras() -> dict[str, CalibratedCamera]:
+    """Off-centre principal points and fx != fy as the CI rig calibrates them (+4.7 / -1.7 px), with distortion."""
+    cameras = {}
+    for serial, angle, k in (("cam_a", -35.0, 1.0), ("cam_b", 0.0, 0.6), ("cam_c", 35.0, 1.3)):
+        a = math.radians(angle)
+        K = np.array([[MESH_F, 0.0, (MESH_W - 1) / 2 + 4.7], [0.0, MESH_F * 1.004, (MESH_H - 1) / 2 - 1.7],
+                      [0.0, 0.0, 1.0]])
+        cameras[serial] = CalibratedCamera(width=MESH_W, height=MESH_H, K=K, dist=DIST * k,
+                                           world_2_cam=look_at(np.array([math.sin(a), 0.1, math.cos(a)])))
+    return cameras
+
+
+def silhouette(pixels: np.ndarray, faces: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(H, W) float alpha of the union of the projected triangles; ``pixels`` (V, 2), integer pixel centres."""
+    fine = np.zeros((height * MESH_SS, width * MESH_SS), np.uint8)
+    corners = np.round(((pixels + 0.5) * MESH_SS - 0.5) * 16).astype(np.int32)
+    for triangle in corners[faces]:  # one call per triangle: fillPoly's even-odd rule would cut overlaps out
+        cv2.fillConvexPoly(fine, triangle, 1, lineType=cv2.LINE_8, shift=4)
+    return cv2.resize(fine.astype(np.float32), (width, height), interpolation=cv2.INTER_AREA)
+
+
+def lens_project(camera: CalibratedCamera, points: np.ndarray) -> np.ndarray:
+    w2c = camera.world_2_cam.matrix
+    uv, _ = cv2.projectPoints(points, cv2.Rodrigues(w2c[:3, :3])[0], w2c[:3, 3], camera.K, camera.dist)
+    return uv.reshape(-1, 2)
+
+
+def flame_vertices(layer, arrays: dict[str, np.ndarray]) -> np.ndarray:  # noqa: ANN001
+    import torch
+
+    t = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in arrays.items()}
+    with torch.no_grad():
+        out = layer(shape=t["shape"], expr=t["expr"], rotation=t["rotation"], neck_pose=t["neck_pose"],
+                    jaw_pose=t["jaw_pose"], eyes_pose=t["eyes_pose"], translation=t["translation"],
+                    static_offset=t["static_offset"])
+    return out.vertices[0].double().numpy()
+
+
+def boundary_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (px) from each boundary pixel of mask a to the nearest boundary pixel of mask b, and back."""
+    def edge(mask: np.ndarray) -> np.ndarray:
+        return mask & ~cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+
+    ea, eb = edge(a), edge(b)
+    to_b = cv2.distanceTransform((~eb).astype(np.uint8), cv2.DIST_L2, 5)
+    to_a = cv2.distanceTransform((~ea).astype(np.uint8), cv2.DIST_L2, 5)
+    return np.concatenate([to_b[ea], to_a[eb]])
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / (a | b).sum())
+
+
+def test_the_tracked_mesh_through_gaussian_avatars_camera_lands_on_the_fg_masks(head, tmp_path: Path) -> None:
+    """Mattes are the mesh's silhouette through each calibrated lens camera; after the export, GaussianAvatars'
+    own camera (rebuilt from the transforms alone) must put the mesh of our flame_param files on our fg_masks
+    as well as the calibrated camera puts it on the source mattes."""
+    import torch
+
+    from tracking.flame.layer import FlameLayer
+
+    layer = FlameLayer(head.assets, dtype=torch.float64)
+    cameras = mesh_cameras()
+    seq = make_sequence(n_frames=2, n_shape=head.assets.n_shape, n_expr=head.assets.n_expr,
+                        n_vertices=head.assets.n_vertices, seed=3)
+    faces = head.assets.f
+    for row, frame in enumerate(seq.frames.tolist()):
+        vertices = flame_vertices(layer, flame_param_arrays(seq, row))
+        for serial, camera in cameras.items():
+            folder = tmp_path / "src" / "SEQA" / serial
+            folder.mkdir(parents=True, exist_ok=True)
+            alpha = silhouette(lens_project(camera, vertices), faces, MESH_W, MESH_H)
+            assert cv2.imwrite(str(folder / f"{frame:05d}_matte.png"), np.round(alpha * 255).astype(np.uint8))
+            assert cv2.imwrite(str(folder / f"{frame:05d}.png"), np.full((MESH_H, MESH_W, 3), 128, np.uint8))
+    out = tmp_path / "ga"
+    summary = export_gaussian_avatars(out, cameras, export_sequences(tmp_path / "src", {"SEQA": seq}), "cam_b",
+                                      set(), n_shape=None, n_expr=None)
+    assert summary.cropped_foreground == 0.0, "the head must stay in frame"
+    serials = list(cameras)
+    ious, reference, distances = [], [], []
+    for split in ("train", "val"):
+        for frame in json.loads((out / f"transforms_{split}.json").read_text())["frames"]:
+            vertices = flame_vertices(layer, dict(np.load(out / frame["flame_param_path"])))
+            theirs = silhouette(reader_project(frame, vertices), faces, frame["w"], frame["h"]) > 0.5
+            mask = cv2.imread(str(out / frame["fg_mask_path"]), cv2.IMREAD_UNCHANGED) > 127
+            ious.append(iou(theirs, mask))
+            distances.append(boundary_distances(theirs, mask))
+            camera = cameras[serials[frame["camera_index"]]]
+            source = frame["timestep_id"].split("/")[1]
+            lens = cv2.imread(str(tmp_path / "src" / "SEQA" / frame["camera_id"] / f"{source}_matte.png"),
+                              cv2.IMREAD_UNCHANGED) > 127
+            reference.append(iou(silhouette(lens_project(camera, vertices), faces, MESH_W, MESH_H) > 0.5, lens))
+    distances = np.concatenate(distances)
+    # Measured: IoU 0.994-0.998, as the calibrated camera gives on the source mattes; boundary distance median
+    # 0 px, p95 0.15 px, max 1 px. Before the export resampled to GaussianAvatars' camera: IoU 0.80, boundary
+    # median 3.2 px, max 5.4 px (the principal point's 4.7 px, as on the CI rig).
+    assert min(ious) > 0.99 and min(ious) > min(reference) - 0.01, (ious, reference)
+    assert np.median(distances) <= 0.5 and np.percentile(distances, 95) <= 1.0, np.percentile(distances, [50, 95, 100])
+
+
+def test_resampling_measures_the_foreground_it_crops() -> None:
+    from tracking.fitting.gaussian_avatars import ViewResampling
+
+    camera = mesh_cameras()["cam_a"]
+    resampling = ViewResampling.of(camera)
+    full = np.ones((MESH_H, MESH_W), np.float32)
+    # The principal point moves 4.7 px to the centre: at least that many columns of the lens image fall out.
+    assert resampling.cropped(full) > 4.0 / MESH_W
+    centre = np.zeros_like(full)
+    centre[80:140, 120:200] = 1.0
+    assert resampling.cropped(centre) == 0.0

@@ -72,6 +72,8 @@ def test_gaussianavatars_export_reads_as_gaussianavatars_does(layout: Layout) ->
             mask = cv2.imread(str(folder / frame["fg_mask_path"]), cv2.IMREAD_UNCHANGED)
             assert image.shape[:2] == (frame["h"], frame["w"]) == mask.shape[:2]
             assert np.isclose(frame["fl_x"], frame["w"] / (2 * np.tan(frame["camera_angle_x"] / 2)))
+            # The camera GaussianAvatars builds from camera_angle_x alone: fx = fy, principal point centred.
+            assert frame["fl_y"] == frame["fl_x"] and (frame["cx"], frame["cy"]) == (frame["w"] / 2, frame["h"] / 2)
             c2w = np.array(frame["transform_matrix"])
             assert c2w.shape == (4, 4) and np.allclose(c2w[:3, :3] @ c2w[:3, :3].T, np.eye(3), atol=1e-6)
             with np.load(folder / frame["flame_param_path"]) as param:

@@ -26,15 +26,20 @@ timestep_id "<sequence>/<frame:05d>" and camera_id (the serial; its presence als
 --select_camera_id filter on camera_index). The top level lists camera_serials (index -> serial),
 timestep_indices and camera_indices of the split.
 
-The transforms describe pinhole cameras with each camera's own K, so every image and matte is undistorted
-with that K (one remap table per camera, bilinear for both), and pixels whose source lies outside the
-lens image become black with zero alpha. Everything is written to a hidden folder beside ``folder`` and
+GaussianAvatars' reader builds each camera from transform_matrix and camera_angle_x alone (fx = fy, the
+principal point at the image centre, fovy from the aspect), so every image and matte is resampled to exactly
+that camera, :func:`capture.calibration.exports.centred_pinhole` (one focal length, the mean of fx and fy;
+same size; undistorted): one remap table per camera, bilinear for both, and the transforms describe that
+camera (fl_x = fl_y, cx = w / 2, cy = h / 2). Pixels whose source lies outside the lens image become black
+with zero alpha; the share of each view's foreground (matte) that falls outside the resampled frame is
+measured and reported (``ExportSummary.cropped_foreground``). Everything is written to a hidden folder beside ``folder`` and
 renamed onto it at the end: a killed export leaves ``.<name>.*.tmp`` beside it, never a half folder at
 ``folder``. A missing or unreadable source image or matte skips that view and is listed in the summary.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tempfile
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -45,7 +50,7 @@ import cv2
 import numpy as np
 
 from capture.calibration.camera import CalibratedCamera
-from capture.calibration.exports import transform_entry
+from capture.calibration.exports import centred_pinhole, resample_maps, transform_entry
 from gsdata import atomic
 from tracking.fitting.formats import flame_param_arrays, write_canonical_flame_param, write_flame_param
 from tracking.fitting.params import FlameSequence
@@ -91,21 +96,37 @@ class ExportSummary:
     timesteps: tuple[tuple[str, int], ...]
     """(sequence, frame index) of each timestep t, in t order."""
     skipped: tuple[SkippedView, ...] = field(default=())
+    cropped_foreground: float = 0.0
+    """Largest share of a written view's foreground (matte mass) outside the resampled (centred pinhole) frame."""
 
 
-def undistort_maps(camera: CalibratedCamera) -> tuple[np.ndarray, np.ndarray] | None:
-    """cv2.remap tables (H, W) float32 x and y taking the lens image to the pinhole image with the same K,
-    or None for a camera without distortion."""
-    if not np.any(camera.dist):
-        return None
-    return cv2.initUndistortRectifyMap(camera.K, camera.dist, None, camera.K, (camera.width, camera.height),
-                                       cv2.CV_32FC1)
+@dataclass(frozen=True)
+class ViewResampling:
+    """One camera's remap to the centred pinhole and the source pixels that land outside its frame."""
 
+    maps: tuple[np.ndarray, np.ndarray]
+    outside: np.ndarray
+    """(H, W) bool over the lens image: pixels whose pinhole position falls outside the resampled image."""
 
-def _remap(image: np.ndarray, maps: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-    if maps is None:
-        return image
-    return cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    @classmethod
+    def of(cls, camera: CalibratedCamera) -> ViewResampling:
+        K = centred_pinhole(camera).K
+        u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+        lens = np.stack([u.ravel(), v.ravel()], axis=1)[:, None]
+        pin = cv2.undistortPoints(lens, camera.K, camera.dist, R=None, P=K,
+                                  criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)).reshape(-1, 2)
+        inside = ((pin[:, 0] >= -0.5) & (pin[:, 0] <= camera.width - 0.5)
+                  & (pin[:, 1] >= -0.5) & (pin[:, 1] <= camera.height - 0.5))
+        return cls(maps=resample_maps(camera, K), outside=~inside.reshape(camera.height, camera.width))
+
+    def remap(self, image: np.ndarray) -> np.ndarray:
+        return cv2.remap(image, self.maps[0], self.maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0)
+
+    def cropped(self, alpha: np.ndarray) -> float:
+        """Share of the lens image's foreground (alpha mass) that the resampled frame leaves out."""
+        total = float(alpha.sum())
+        return float(alpha[self.outside].sum()) / total if total > 0 else 0.0
 
 
 def _read_image(path: Path) -> np.ndarray | None:
@@ -208,8 +229,7 @@ def export_gaussian_avatars(folder: Path, cameras: Mapping[str, CalibratedCamera
     except BaseException:
         atomic.remove_tree(staged)
         raise
-    return ExportSummary(folder=folder, n_timesteps=summary.n_timesteps, counts=summary.counts,
-                         timesteps=summary.timesteps, skipped=summary.skipped)
+    return dataclasses.replace(summary, folder=folder)
 
 
 def _write(out: Path, cameras: Mapping[str, CalibratedCamera], sequences: Sequence[ExportSequence],
@@ -217,7 +237,8 @@ def _write(out: Path, cameras: Mapping[str, CalibratedCamera], sequences: Sequen
            n_vertices: int | None, background: tuple[float, float, float] | None) -> ExportSummary:
     serials = list(cameras)
     entries = {serial: transform_entry(camera, c) for c, (serial, camera) in enumerate(cameras.items())}
-    maps = {serial: undistort_maps(camera) for serial, camera in cameras.items()}
+    resampling = {serial: ViewResampling.of(camera) for serial, camera in cameras.items()}
+    cropped = 0.0
     for sub in ("images", "fg_masks", "flame_param"):
         (out / sub).mkdir()
     frames: dict[str, list[dict]] = {split: [] for split in SPLITS}
@@ -229,11 +250,12 @@ def _write(out: Path, cameras: Mapping[str, CalibratedCamera], sequences: Sequen
             views = []
             for serial, camera in cameras.items():
                 c = entries[serial]["camera_index"]
-                reason = _write_view(out, t, c, serial, camera, maps[serial], seq.image_path(serial, frame),
-                                     seq.matte_path(serial, frame), image_ext, background)
-                if reason is not None:
-                    skipped.append(SkippedView(seq.name, frame, serial, reason))
+                written = _write_view(out, t, c, serial, camera, resampling[serial], seq.image_path(serial, frame),
+                                      seq.matte_path(serial, frame), image_ext, background)
+                if isinstance(written, str):
+                    skipped.append(SkippedView(seq.name, frame, serial, written))
                     continue
+                cropped = max(cropped, written)
                 split = "test" if seq.name in test_sequences else ("val" if serial == val_camera else "train")
                 views.append((split, {"file_path": f"images/{t:05d}_{c:02d}.{image_ext}",
                                       "fg_mask_path": f"fg_masks/{t:05d}_{c:02d}.png",
@@ -258,13 +280,14 @@ def _write(out: Path, cameras: Mapping[str, CalibratedCamera], sequences: Sequen
         atomic.write_text(out / f"transforms_{split}.json", json.dumps(doc, indent=2) + "\n", fsync=False)
     return ExportSummary(folder=out, n_timesteps=len(timesteps),
                          counts={split: len(split_frames) for split, split_frames in frames.items()},
-                         timesteps=tuple(timesteps), skipped=tuple(skipped))
+                         timesteps=tuple(timesteps), skipped=tuple(skipped), cropped_foreground=cropped)
 
 
-def _write_view(out: Path, t: int, c: int, serial: str, camera: CalibratedCamera,
-                maps: tuple[np.ndarray, np.ndarray] | None, image_path: Path, matte_path: Path, image_ext: str,
-                background: tuple[float, float, float] | None) -> str | None:
-    """Undistort and write one view's image and mask; the reason it was skipped, or None when written."""
+def _write_view(out: Path, t: int, c: int, serial: str, camera: CalibratedCamera, resampling: ViewResampling,
+                image_path: Path, matte_path: Path, image_ext: str,
+                background: tuple[float, float, float] | None) -> str | float:
+    """Resample and write one view's image and mask: the share of its foreground cropped, or the reason it
+    was skipped."""
     image = _read_image(image_path)
     if image is None:
         return f"image {'unreadable' if Path(image_path).is_file() else 'missing'}: {image_path}"
@@ -273,9 +296,10 @@ def _write_view(out: Path, t: int, c: int, serial: str, camera: CalibratedCamera
         return f"matte {'unreadable' if Path(matte_path).is_file() else 'missing'}: {matte_path}"
     _check_size(Path(image_path), image, camera, serial)
     _check_size(Path(matte_path), alpha, camera, serial)
-    image, alpha = _remap(image, maps), _remap(alpha, maps)
+    cropped = resampling.cropped(alpha)
+    image, alpha = resampling.remap(image), resampling.remap(alpha)
     if background is not None:
         image = _composite(image, alpha, background)
     _write_image(out / "images" / f"{t:05d}_{c:02d}.{image_ext}", image)
     _write_image(out / "fg_masks" / f"{t:05d}_{c:02d}.png", np.round(np.clip(alpha, 0.0, 1.0) * 255).astype(np.uint8))
-    return None
+    return cropped

@@ -22,6 +22,8 @@ from tracking.fitting.views import make_views
 Progress = Callable[[str, int, int], None]
 MIN_VIEWS = 2
 """Views with a valid frame a frame needs to be a shape frame."""
+CROPPED_FOREGROUND_WARN = 0.001
+"""Share of a view's matte mass the GaussianAvatars resampling may leave outside the frame before a warning."""
 
 
 def sequence_observations(layout: Layout, s: str, q: str, config: TrackConfig) -> SequenceObservations:
@@ -193,9 +195,13 @@ def export_subject(ctx: RunContext) -> None:
     summary = export_gaussian_avatars(ctx.out(layout.export_dir(s, "gaussianavatars")), used, sequences,
                                       val_camera=val, test_sequences=test, n_vertices=model.assets.n_vertices,
                                       **pad)
+    warnings = [f"{len(summary.skipped)} frame(s) skipped (see details)"] if summary.skipped else []
+    if summary.cropped_foreground > CROPPED_FOREGROUND_WARN:
+        warnings.append(f"up to {100 * summary.cropped_foreground:.1f}% of a view's foreground falls outside the "
+                        f"frame resampled to GaussianAvatars' centred camera")
     ctx.report(metrics={"timesteps": summary.n_timesteps, **{f"frames_{k}": v for k, v in summary.counts.items()},
-                        "skipped": len(summary.skipped)},
-               warnings=[f"{len(summary.skipped)} frame(s) skipped (see details)"] if summary.skipped else [],
+                        "skipped": len(summary.skipped), "cropped_foreground_max": summary.cropped_foreground},
+               warnings=warnings,
                details={"val_camera": val, "test_sequences": sorted(test),
                         "skipped": [dataclasses.asdict(k) for k in summary.skipped[:200]]})
 

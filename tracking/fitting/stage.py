@@ -12,6 +12,9 @@ from gsdata.step import Item, RunContext, Step
 from tracking.fitting.config import TrackConfig
 
 CODE_VERSION = "2"
+EXPORT_VERSION = "3"
+"""track-export's own version: its images and transforms changed (resampled to GaussianAvatars' camera)
+without the tracking changing."""
 
 
 MODEL_FIELDS = ("flame_dir", "teeth")
@@ -131,8 +134,9 @@ class Track(Step):
 
 class TrackExport(Step):
     name = "track-export"
-    help = "GaussianAvatars-ready folder of a subject: undistorted images, fg_masks, flame_param, transforms"
-    version = CODE_VERSION
+    help = ("GaussianAvatars-ready folder of a subject: images and fg_masks resampled to the centred pinhole "
+            "GaussianAvatars assumes, flame_param, transforms")
+    version = EXPORT_VERSION
     axes = ("subject",)
     config = TrackConfig
     after = ("track", "split")
