@@ -63,18 +63,65 @@ def test_colmap_model_reads_back_in_pycolmap(cameras, tmp_path, binary):
         assert np.allclose(np.asarray(theirs).ravel() - 0.5, ours, atol=1e-6)
 
 
-def test_nersemble_camera_params_round_trip(cameras, tmp_path):
+def nersemble_reader(path) -> tuple[dict[str, np.ndarray], np.ndarray]:  # noqa: ANN001
+    """NeRSemble's own reader, rebuilt: nersemble-data's load_camera_calibration takes world_2_cam per serial
+    (dreifus Pose, OpenCV) and ``Intrinsics(camera_params['intrinsics'])``, one 3x3 for every camera."""
+    camera_params = json.loads(path.read_text())
+    world_2_cam = {serial: np.array(pose, dtype=np.float64).reshape(4, 4)
+                   for serial, pose in camera_params["world_2_cam"].items()}
+    intrinsics = np.array(camera_params["intrinsics"], dtype=np.float64)
+    assert intrinsics.shape == (3, 3), "dreifus Intrinsics takes a 3x3 matrix"
+    return world_2_cam, intrinsics
+
+
+def bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    u0, v0 = np.floor(uv).astype(int)
+    du, dv = uv - [u0, v0]
+    patch = image[v0:v0 + 2, u0:u0 + 2].astype(np.float64)
+    return (patch[0, 0] * (1 - du) * (1 - dv) + patch[0, 1] * du * (1 - dv) + patch[1, 0] * (1 - du) * dv
+            + patch[1, 1] * du * dv)
+
+
+def test_nersemble_camera_params_read_by_their_reader(cameras, tmp_path):
+    from capture.calibration.exports import NERSEMBLE_RESAMPLE, resample_maps
+
     path = tmp_path / "camera_params.json"
     write_nersemble(path, cameras)
-    poses, Ks = read_nersemble(path)
-    assert set(json.loads(path.read_text())) == {"world_2_cam", "intrinsics", "distortion"}
+    assert set(json.loads(path.read_text())) == {"world_2_cam", "intrinsics"}
+    world_2_cam, K = nersemble_reader(path)
+    assert set(world_2_cam) == set(cameras)
+    assert K[0, 0] == K[1, 1] and (K[0, 2], K[1, 2]) == ((640 - 1) / 2, (440 - 1) / 2)
+    poses, ours = read_nersemble(path)
+    np.testing.assert_array_equal(ours, K)
+    resample = json.loads((tmp_path / NERSEMBLE_RESAMPLE).read_text())["cameras"]
+    worst = 0.0
     for serial, camera in cameras.items():
         assert poses[serial].allclose(camera.world_2_cam, atol=1e-12)
-        assert np.allclose(Ks[serial], camera.K)
-    shared = {s: CalibratedCamera(c.width, c.height, next(iter(cameras.values())).K, c.dist, c.world_2_cam)
-              for s, c in cameras.items()}
-    write_nersemble(path, shared)
-    assert np.asarray(json.loads(path.read_text())["intrinsics"]).shape == (3, 3)
+        np.testing.assert_allclose(world_2_cam[serial], camera.world_2_cam.matrix, atol=1e-12)
+        np.testing.assert_allclose(resample[serial]["K"], camera.K)
+        np.testing.assert_allclose(resample[serial]["distortion"], camera.dist)
+        # A point where NeRSemble's camera (shared K, world_2_cam) puts it must be where the resampled image
+        # has it: the remap samples the lens image at the point's lens projection.
+        map_x, map_y = resample_maps(camera, K)
+        for x, y in ((0.0, 0.0), (0.2, -0.1), (-0.22, 0.15)):
+            point = camera.world_2_cam.inverse().apply(np.array([[x, y, 1.0]]))[0]
+            cam = world_2_cam[serial][:3, :3] @ point + world_2_cam[serial][:3, 3]
+            theirs = (K @ (cam / cam[2]))[:2]
+            lens = camera.project(point[None])[0]
+            sampled = np.array([bilinear(map_x, theirs), bilinear(map_y, theirs)])
+            worst = max(worst, float(np.linalg.norm(sampled - lens)))
+    assert worst < 0.01, worst
+
+
+def test_nersemble_refuses_cameras_of_different_sizes(cameras, tmp_path):
+    from capture.calibration.exports import ExportError
+
+    mixed = dict(cameras)
+    serial, camera = next(iter(cameras.items()))
+    mixed[serial] = CalibratedCamera(320, 220, camera.K, camera.dist, camera.world_2_cam)
+    with pytest.raises(ExportError, match="320x220"):
+        write_nersemble(tmp_path / "camera_params.json", mixed)
+    assert not (tmp_path / "camera_params.json").exists()
 
 
 def test_transforms_hold_opengl_camera_to_world_that_converts_back(cameras, tmp_path):

@@ -116,10 +116,11 @@ def test_exports_read_back(root):
             assert np.allclose(image.cam_from_world().matrix(), camera.world_2_cam.matrix[:3], atol=1e-9)
             params = reconstruction.cameras[image.camera_id].params
             assert np.allclose(params[:4], [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] + 0.5, camera.K[1, 2] + 0.5])
-    poses, Ks = read_nersemble(nersemble_file(layout, "S1"))
+    poses, K = read_nersemble(nersemble_file(layout, "S1"))
     assert set(poses) == set(cameras)
+    assert K[0, 0] == K[1, 1] and (K[0, 2], K[1, 2]) == (319.5, 219.5)
     for serial, camera in cameras.items():
-        assert poses[serial].allclose(camera.world_2_cam, atol=1e-12) and np.allclose(Ks[serial], camera.K)
+        assert poses[serial].allclose(camera.world_2_cam, atol=1e-12)
     transforms = read_transforms_world_2_cam(layout.export_dir("S1", "transforms") / "transforms_train.json")
     assert set(transforms) == set(cameras)
     for serial, camera in cameras.items():
