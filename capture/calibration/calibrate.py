@@ -24,6 +24,7 @@ from capture.calibration.detect import CameraDetections, Image, detect_all
 from capture.calibration.errors import BoardConfigError, TooFewDetectionsError
 from capture.calibration.extrinsics import build_pose_graph
 from capture.calibration.intrinsics import CameraIntrinsics, calibrate_intrinsics
+from capture.calibration.points import TrackedPoints, board_points
 from capture.calibration.report import CalibrationReport, CameraReport, residual_percentiles
 from capture.calibration.validate import HeldOut, validate_held_out
 
@@ -64,8 +65,13 @@ class Calibration:
     def write_cameras_json(self, path: Path) -> None:
         exports.write_cameras_json(path, self.cameras, {c.serial: c.rms_px for c in self.report.cameras})
 
+    def points(self) -> TrackedPoints:
+        """The board corners kept in two or more cameras, placed by the fitted board poses, with their tracks."""
+        return board_points(self.cameras, self.world_from_board, self.board.corners(),
+                            {s: (c.frames, c.ids, c.detected_px) for s, c in self.corners.items()})
+
     def write_colmap(self, folder: Path, binary: bool = True) -> None:
-        exports.write_colmap(folder, self.cameras, binary=binary)
+        exports.write_colmap(folder, self.cameras, binary=binary, points=self.points())
 
     def write_nersemble(self, path: Path) -> None:
         exports.write_nersemble(path, self.cameras)

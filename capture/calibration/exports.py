@@ -19,12 +19,15 @@ import numpy as np
 
 from capture.calibration.camera import CalibratedCamera, opencv_pose
 from capture.calibration.config import DistortionModel
+from capture.calibration.points import TrackedPoints
 from gsdata import atomic, schema
 from gsdata.pose import Convention, Direction, Pose
 
 COLMAP_PIXEL_OFFSET = 0.5
 # COLMAP camera model ids (colmap/src/colmap/sensor/models.h).
 COLMAP_MODELS = {"PINHOLE": 1, "OPENCV": 4, "FULL_OPENCV": 6}
+POINT_RGB = (128, 128, 128)
+"""Colour of the board-corner points (a corner is where black and white squares meet)."""
 NERSEMBLE_RESAMPLE = "resample.json"
 """Beside camera_params.json: what turns each lens image into one that its shared intrinsics describe."""
 
@@ -89,12 +92,36 @@ def _image_name(serial: str) -> str:
     return f"{serial}.png"
 
 
-def write_colmap(folder: Path, cameras: Mapping[str, CalibratedCamera], binary: bool = True) -> None:
-    """A COLMAP sparse model (cameras, images, empty points3D) in ``folder``, text or binary.
+def _colmap_tracks(serials: Sequence[str], points: TrackedPoints) -> list[list[tuple[int, int]]]:
+    """Per point, its (image_id, point2D_idx) observations; image_id = position of the serial + 1."""
+    tracks: list[list[tuple[int, int]]] = [[] for _ in range(len(points.xyz))]
+    for image_id, serial in enumerate(serials, start=1):
+        observed = points.images.get(serial)
+        for idx, point in enumerate(observed.point_index.tolist() if observed is not None else []):
+            if point >= 0:
+                tracks[point].append((image_id, idx))
+    return tracks
+
+
+def _points2d(serial: str, points: TrackedPoints | None) -> list[tuple[float, float, int]]:
+    """An image's POINTS2D: (x, y) in COLMAP's pixel convention and POINT3D_ID (point row + 1, or -1)."""
+    observed = None if points is None else points.images.get(serial)
+    if observed is None:
+        return []
+    xy = observed.pixels + COLMAP_PIXEL_OFFSET
+    return [(float(x), float(y), p + 1 if p >= 0 else -1) for (x, y), p in zip(xy, observed.point_index.tolist(),
+                                                                                  strict=True)]
+
+
+def write_colmap(folder: Path, cameras: Mapping[str, CalibratedCamera], binary: bool = True,
+                 points: TrackedPoints | None = None) -> None:
+    """A COLMAP sparse model (cameras, images, points3D) in ``folder``, text or binary.
 
     One image per camera, named <serial>.png, camera_id = image_id = position + 1. COLMAP's images hold
     cam_from_world (OpenCV axes) as qvec (w, x, y, z) and tvec; the classic three-file layout is used,
-    which COLMAP 3.x and 4.x (and pycolmap) read, the latter giving each camera a trivial rig.
+    which COLMAP 3.x and 4.x (and pycolmap) read, the latter giving each camera a trivial rig. ``points``
+    (point3D_id = row + 1, grey) fill points3D and each image's POINTS2D with their tracks; without them
+    points3D is empty.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -102,33 +129,47 @@ def write_colmap(folder: Path, cameras: Mapping[str, CalibratedCamera], binary: 
     for index, (serial, camera) in enumerate(cameras.items(), start=1):
         model, params = _colmap_camera(camera)
         pose = camera.world_2_cam
-        rows.append((index, serial, camera, model, params, pose.qvec, pose.translation))
+        rows.append((index, serial, camera, model, params, pose.qvec, pose.translation, _points2d(serial, points)))
+    tracks = _colmap_tracks(list(cameras), points) if points is not None else []
+    xyz = points.xyz if points is not None else np.zeros((0, 3))
+    errors = points.error_px if points is not None else np.zeros(0)
     if binary:
         cameras_bin = struct.pack("<Q", len(rows))
         images_bin = struct.pack("<Q", len(rows))
-        for index, serial, camera, model, params, qvec, tvec in rows:
+        for index, serial, camera, model, params, qvec, tvec, points2d in rows:
             cameras_bin += struct.pack("<iiQQ", index, COLMAP_MODELS[model], camera.width, camera.height)
             cameras_bin += struct.pack(f"<{len(params)}d", *params)
             images_bin += struct.pack("<i4d3di", index, *qvec, *tvec, index)
-            images_bin += _image_name(serial).encode("utf-8") + b"\0" + struct.pack("<Q", 0)
+            images_bin += _image_name(serial).encode("utf-8") + b"\0" + struct.pack("<Q", len(points2d))
+            images_bin += b"".join(struct.pack("<ddq", *p) for p in points2d)
+        points_bin = [struct.pack("<Q", len(xyz))]
+        for p, (point, error, track) in enumerate(zip(xyz, errors, tracks, strict=True), start=1):
+            points_bin.append(struct.pack("<Q3d3BdQ", p, *point, *POINT_RGB, float(error), len(track)))
+            points_bin.append(b"".join(struct.pack("<ii", *element) for element in track))
         atomic.write_bytes(folder / "cameras.bin", cameras_bin)
         atomic.write_bytes(folder / "images.bin", images_bin)
-        atomic.write_bytes(folder / "points3D.bin", struct.pack("<Q", 0))
+        atomic.write_bytes(folder / "points3D.bin", b"".join(points_bin))
         return
     camera_lines = ["# Camera list with one line of data per camera:",
                     "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]", f"# Number of cameras: {len(rows)}"]
     image_lines = ["# Image list with two lines of data per image:",
                    "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
                    "#   POINTS2D[] as (X, Y, POINT3D_ID)", f"# Number of images: {len(rows)}"]
-    for index, serial, camera, model, params, qvec, tvec in rows:
+    for index, serial, camera, model, params, qvec, tvec, points2d in rows:
         camera_lines.append(" ".join([str(index), model, str(camera.width), str(camera.height),
                                       *(repr(float(p)) for p in params)]))
         image_lines.append(" ".join([str(index), *(repr(float(q)) for q in qvec), *(repr(float(t)) for t in tvec),
                                      str(index), _image_name(serial)]))
-        image_lines.append("")
+        image_lines.append(" ".join(f"{x!r} {y!r} {p}" for x, y, p in points2d))
+    point_lines = ["# 3D point list with one line of data per point:",
+                   "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
+                   f"# Number of points: {len(xyz)}"]
+    for p, (point, error, track) in enumerate(zip(xyz, errors, tracks, strict=True), start=1):
+        point_lines.append(" ".join([str(p), *(repr(float(v)) for v in point), *map(str, POINT_RGB),
+                                     repr(float(error)), *(f"{i} {j}" for i, j in track)]))
     atomic.write_text(folder / "cameras.txt", "\n".join(camera_lines) + "\n")
     atomic.write_text(folder / "images.txt", "\n".join(image_lines) + "\n")
-    atomic.write_text(folder / "points3D.txt", "# 3D point list\n# Number of points: 0\n")
+    atomic.write_text(folder / "points3D.txt", "\n".join(point_lines) + "\n")
 
 
 def write_nersemble(path: Path, cameras: Mapping[str, CalibratedCamera]) -> None:

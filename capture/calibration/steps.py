@@ -3,8 +3,9 @@
 Per subject it reads calibration/captures/charuco/<serial>/<frame:05d>.png (8-bit sRGB, frame = board
 pose) for every camera of the subject's rig.json and writes
 - calibration/cameras.json (schemas/cameras.v1.json);
-- export/colmap/sparse/0/{cameras,images,points3D}.bin and export/colmap/text/*.txt (one image per camera);
-- export/nersemble/camera_params.json;
+- export/colmap/sparse/0/{cameras,images,points3D}.bin and export/colmap/text/*.txt (one image per camera;
+  points3D the board corners seen by two or more cameras, with their tracks);
+- export/nersemble/camera_params.json (one shared pinhole K) and resample.json (the remap of each camera to it);
 - export/transforms/transforms_train.json (every camera, timestep 0: the intrinsics and OpenGL
   camera_to_world that per-sequence exports repeat for each frame);
 - reports/calibrate/<subject>.calibration.json (the CalibrationReport), .corners.npz (the corners the

@@ -10,6 +10,7 @@ import pytest
 
 from capture.calibration.camera import CalibratedCamera, opencv_pose
 from capture.calibration.config import DistortionModel
+from capture.calibration.points import TrackedPoints
 from capture.calibration.exports import (
     read_cameras_json,
     read_nersemble,
@@ -61,6 +62,50 @@ def test_colmap_model_reads_back_in_pycolmap(cameras, tmp_path, binary):
         ours = camera.project(point[None])[0]
         theirs = colmap_camera.img_from_cam(image.cam_from_world() * point)
         assert np.allclose(np.asarray(theirs).ravel() - 0.5, ours, atol=1e-6)
+
+
+def colmap_points(cameras) -> TrackedPoints:  # noqa: ANN001
+    """Points 1 m in front of the rig, each seen by the cameras it projects into, plus a 2D point with none."""
+    from capture.calibration.points import ImagePoints
+
+    rng = np.random.default_rng(4)
+    xyz = rng.uniform(-0.1, 0.1, size=(40, 3))
+    images = {}
+    n = len(cameras)
+    for c, (serial, camera) in enumerate(cameras.items()):
+        mask = rng.random(len(xyz)) < 0.5
+        mask[c::n] = mask[(c + 1) % n::n] = True  # every point in two cameras at least
+        seen = np.flatnonzero(mask)
+        pixels = np.concatenate([camera.project(xyz[seen]), [[10.0, 12.0]]])
+        images[serial] = ImagePoints(pixels=pixels, point_index=np.r_[seen, -1])
+    return TrackedPoints(xyz=xyz, error_px=np.full(len(xyz), 0.01), images=images)
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["text", "binary"])
+def test_colmap_points_and_tracks_read_back_in_pycolmap(cameras, tmp_path, binary):
+    points = colmap_points(cameras)
+    write_colmap(tmp_path, cameras, binary=binary, points=points)
+    reconstruction = pycolmap.Reconstruction(str(tmp_path))
+    assert reconstruction.num_points3D() == len(points.xyz)
+    serials = {image.image_id: image.name.removesuffix(".png") for image in reconstruction.images.values()}
+    for point_id, point in reconstruction.points3D.items():
+        np.testing.assert_allclose(point.xyz, points.xyz[point_id - 1], atol=1e-12)
+        elements = point.track.elements
+        expected = sum(int((obs.point_index == point_id - 1).sum()) for obs in points.images.values())
+        assert len(elements) == expected >= 2
+        for element in elements:
+            image = reconstruction.images[element.image_id]
+            point2d = image.points2D[element.point2D_idx]
+            assert point2d.point3D_id == point_id
+            camera = reconstruction.cameras[image.camera_id]
+            # The image sees the point: COLMAP's own projection lands on the 2D point.
+            projected = np.asarray(camera.img_from_cam(image.cam_from_world() * point.xyz)).ravel()
+            np.testing.assert_allclose(projected, point2d.xy, atol=1e-6)
+    for image in reconstruction.images.values():
+        observed = points.images[serials[image.image_id]]
+        assert len(image.points2D) == len(observed.pixels)
+        np.testing.assert_allclose([p.xy for p in image.points2D], observed.pixels + 0.5, atol=1e-12)
+        assert not image.points2D[len(observed.pixels) - 1].has_point3D()
 
 
 def nersemble_reader(path) -> tuple[dict[str, np.ndarray], np.ndarray]:  # noqa: ANN001
@@ -140,3 +185,34 @@ def test_transforms_hold_opengl_camera_to_world_that_converts_back(cameras, tmp_
     for path in paths:
         for serial, pose in read_transforms_world_2_cam(path).items():
             assert pose.allclose(cameras[serial].world_2_cam, atol=1e-12)
+
+
+def test_board_points_keep_corners_seen_twice_at_the_fitted_board_pose(cameras):
+    from capture.calibration.points import board_points
+
+    serials = list(cameras)[:3]
+    board = np.array([[x, y, 0.0] for x in (-0.05, 0.0, 0.05) for y in (-0.04, 0.04)])
+    world_from_board = {3: np.eye(4), 7: np.eye(4)}
+    world_from_board[7][:3, 3] = [0.02, -0.01, 0.05]
+    corners = {}
+    for c, serial in enumerate(serials):
+        frames, ids = [], []
+        for frame in (3, 7):
+            keep = [i for i in range(len(board)) if not (c == 0 and frame == 7 and i == 5)]
+            frames += [frame] * len(keep)
+            ids += keep
+        frames, ids = np.array(frames), np.array(ids)
+        world = np.array([world_from_board[f][:3, :3] @ board[i] + world_from_board[f][:3, 3] for f, i in zip(frames, ids)])
+        corners[serial] = (frames, ids, cameras[serial].project(world) + 0.01)
+    # Corner 5 of frame 7 seen by cameras 1 and 2 only; drop it from camera 2 too: then one view, no point.
+    frames, ids, px = corners[serials[2]]
+    keep = ~((frames == 7) & (ids == 5))
+    corners[serials[2]] = (frames[keep], ids[keep], px[keep])
+    points = board_points({s: cameras[s] for s in serials}, world_from_board, board, corners)
+    assert len(points.xyz) == 2 * len(board) - 1
+    np.testing.assert_allclose(points.xyz[0], board[0], atol=1e-12)
+    np.testing.assert_allclose(points.error_px, np.sqrt(2) * 0.01, atol=1e-6)
+    lonely = points.images[serials[1]]
+    frames, ids, _ = corners[serials[1]]
+    assert lonely.point_index[(frames == 7) & (ids == 5)].tolist() == [-1]
+    assert (points.images[serials[0]].point_index >= 0).all()

@@ -116,6 +116,20 @@ def test_exports_read_back(root):
             assert np.allclose(image.cam_from_world().matrix(), camera.world_2_cam.matrix[:3], atol=1e-9)
             params = reconstruction.cameras[image.camera_id].params
             assert np.allclose(params[:4], [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] + 0.5, camera.K[1, 2] + 0.5])
+        # points3D: the board corners kept in two or more cameras; every track element is a 2D point of an
+        # image that sees the point (COLMAP's own projection lands on it).
+        assert reconstruction.num_points3D() > 300
+        worst = 0.0
+        for point_id, point in reconstruction.points3D.items():
+            assert point.track.length() >= 2
+            for element in point.track.elements:
+                image = reconstruction.images[element.image_id]
+                point2d = image.points2D[element.point2D_idx]
+                assert point2d.point3D_id == point_id
+                camera = reconstruction.cameras[image.camera_id]
+                projected = np.asarray(camera.img_from_cam(image.cam_from_world() * point.xyz)).ravel()
+                worst = max(worst, float(np.linalg.norm(projected - point2d.xy)))
+        assert worst < 0.5, worst
     poses, K = read_nersemble(nersemble_file(layout, "S1"))
     assert set(poses) == set(cameras)
     assert K[0, 0] == K[1, 1] and (K[0, 2], K[1, 2]) == (319.5, 219.5)
