@@ -181,7 +181,13 @@ def test_transforms_hold_opengl_camera_to_world_that_converts_back(cameras, tmp_
     c2w = np.array(frame["transform_matrix"])
     # OpenGL: the camera looks down its -z axis, towards the head at the origin.
     assert np.dot(-c2w[:3, 2], -camera.centre) > 0.99 * np.linalg.norm(camera.centre)
-    assert frame["fl_x"] == pytest.approx(camera.K[0, 0]) and frame["w"] == camera.width
+    # GaussianAvatars' reader: fovy = focal2fov(fov2focal(camera_angle_x, w), h), a symmetric frustum. The
+    # transforms must describe exactly that camera (the one images are resampled to).
+    focal = frame["w"] / (2 * np.tan(frame["camera_angle_x"] / 2))
+    assert frame["camera_angle_y"] == pytest.approx(2 * np.arctan(frame["h"] / (2 * focal)), rel=1e-12)
+    assert frame["fl_x"] == frame["fl_y"] == pytest.approx(focal, rel=1e-12)
+    assert frame["fl_x"] == pytest.approx((camera.K[0, 0] + camera.K[1, 1]) / 2, rel=1e-12)
+    assert (frame["cx"], frame["cy"]) == (camera.width / 2, camera.height / 2) and frame["w"] == camera.width
     for path in paths:
         for serial, pose in read_transforms_world_2_cam(path).items():
             assert pose.allclose(cameras[serial].world_2_cam, atol=1e-12)
