@@ -14,7 +14,6 @@ import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from capture.calibration.camera import CalibratedCamera, opencv_pose
@@ -240,6 +239,8 @@ def resample_maps(camera: CalibratedCamera, K: np.ndarray) -> tuple[np.ndarray, 
     """cv2.remap tables (H, W) float32 x and y taking ``camera``'s lens image to the undistorted pinhole image
     of the same size and pose with intrinsics ``K``: pixel (u, v) of the result samples the lens image at
     (map_x[v, u], map_y[v, u])."""
+    import cv2  # here, not at the top: the evaluators import this module for read_cameras_json alone
+
     return cv2.initUndistortRectifyMap(camera.K, camera.dist, None, np.asarray(K, np.float64),
                                        (camera.width, camera.height), cv2.CV_32FC1)
 
