@@ -208,7 +208,8 @@ def test_board_points_keep_corners_seen_twice_at_the_fitted_board_pose(cameras):
             frames += [frame] * len(keep)
             ids += keep
         frames, ids = np.array(frames), np.array(ids)
-        world = np.array([world_from_board[f][:3, :3] @ board[i] + world_from_board[f][:3, 3] for f, i in zip(frames, ids)])
+        world = np.array([world_from_board[f][:3, :3] @ board[i] + world_from_board[f][:3, 3]
+                          for f, i in zip(frames, ids, strict=True)])
         corners[serial] = (frames, ids, cameras[serial].project(world) + 0.01)
     # Corner 5 of frame 7 seen by cameras 1 and 2 only; drop it from camera 2 too: then one view, no point.
     frames, ids, px = corners[serials[2]]

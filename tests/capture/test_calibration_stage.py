@@ -19,6 +19,7 @@ from conftest import run_cli
 from gsdata import schema
 from gsdata.layout import Layout
 from gsdata.rig import read_rig
+from gsdata.validate import validate_root
 
 BOARD_POSES = 40
 """The synthetic rig's default number of board poses (SynthRigConfig.board_poses)."""
@@ -65,6 +66,8 @@ def test_the_step_writes_cameras_report_and_pictures(root):
         image = cv2.imread(str(layout.absolute(picture)))
         assert image is not None and image.shape[0] >= 200 and image.std() > 5
     report = schema.read(report_file(layout, "S1"), "calibration-report")
+    found, _ = validate_root(root)
+    assert not [f for f in found if f[0].startswith(("reports/calibrate/", "subjects/S1/export/"))], found
     assert [c["serial"] for c in report["cameras"]] == list(cameras)
     assert all(c["views_used"] >= 10 for c in report["cameras"])
     assert report["rms_px"] == pytest.approx(metrics["reproj_rms_px"])

@@ -32,9 +32,11 @@ that camera, :func:`capture.calibration.exports.centred_pinhole` (one focal leng
 same size; undistorted): one remap table per camera, bilinear for both, and the transforms describe that
 camera (fl_x = fl_y, cx = w / 2, cy = h / 2). Pixels whose source lies outside the lens image become black
 with zero alpha; the share of each view's foreground (matte) that falls outside the resampled frame is
-measured and reported (``ExportSummary.cropped_foreground``). Everything is written to a hidden folder beside ``folder`` and
-renamed onto it at the end: a killed export leaves ``.<name>.*.tmp`` beside it, never a half folder at
-``folder``. A missing or unreadable source image or matte skips that view and is listed in the summary.
+measured and reported (``ExportSummary.cropped_foreground``).
+
+Everything is written to a hidden folder beside ``folder`` and renamed onto it at the end: a killed export
+leaves ``.<name>.*.tmp`` beside it, never a half folder at ``folder``. A missing or unreadable source image
+or matte skips that view and is listed in the summary.
 """
 
 from __future__ import annotations
