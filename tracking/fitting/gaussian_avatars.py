@@ -112,14 +112,13 @@ class ViewResampling:
 
     @classmethod
     def of(cls, camera: CalibratedCamera) -> ViewResampling:
-        K = centred_pinhole(camera).K
-        u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
-        lens = np.stack([u.ravel(), v.ravel()], axis=1)[:, None]
-        pin = cv2.undistortPoints(lens, camera.K, camera.dist, R=None, P=K,
-                                  criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)).reshape(-1, 2)
-        inside = ((pin[:, 0] >= -0.5) & (pin[:, 0] <= camera.width - 0.5)
-                  & (pin[:, 1] >= -0.5) & (pin[:, 1] <= camera.height - 0.5))
-        return cls(maps=resample_maps(camera, K), outside=~inside.reshape(camera.height, camera.width))
+        map_x, map_y = resample_maps(camera, centred_pinhole(camera).K)
+        # The resampled frame's border, followed through the maps, outlines the lens pixels it keeps.
+        edges = (np.s_[0, :], np.s_[:, -1], np.s_[-1, ::-1], np.s_[::-1, 0])
+        border = np.concatenate([np.stack([map_x[e], map_y[e]], axis=1) for e in edges])
+        inside = np.zeros((camera.height, camera.width), np.uint8)
+        cv2.fillPoly(inside, [np.round(border * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+        return cls(maps=(map_x, map_y), outside=inside == 0)
 
     def remap(self, image: np.ndarray) -> np.ndarray:
         return cv2.remap(image, self.maps[0], self.maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
