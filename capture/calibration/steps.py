@@ -3,8 +3,9 @@
 Per subject it reads calibration/captures/charuco/<serial>/<frame:05d>.png (8-bit sRGB, frame = board
 pose) for every camera of the subject's rig.json and writes
 - calibration/cameras.json (schemas/cameras.v1.json);
-- export/colmap/sparse/0/{cameras,images,points3D}.bin and export/colmap/text/*.txt (one image per camera);
-- export/nersemble/camera_params.json;
+- export/colmap/sparse/0/{cameras,images,points3D}.bin and export/colmap/text/*.txt (one image per camera;
+  points3D the board corners seen by two or more cameras, with their tracks);
+- export/nersemble/camera_params.json (one shared pinhole K) and resample.json (the remap of each camera to it);
 - export/transforms/transforms_train.json (every camera, timestep 0: the intrinsics and OpenGL
   camera_to_world that per-sequence exports repeat for each frame);
 - reports/calibrate/<subject>.calibration.json (the CalibrationReport), .corners.npz (the corners the
@@ -91,7 +92,7 @@ def _write_corners(path: Path, corners: Mapping[str, UsedCorners]) -> None:
 class Calibrate(Step):
     name = "calibrate"
     help = "ChArUco multi-camera calibration (intrinsics, distortion, poses in metres) and its exports"
-    version = "3"
+    version = "4"
     """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject",)
     config = CalibrationConfig

@@ -19,6 +19,7 @@ from gsdata import schema
 from gsdata.layout import Layout
 from gsdata.records.cameras import read_cameras_json
 from gsdata.rig import read_rig
+from gsdata.validate import validate_root
 from synth.eval.calibration import BoardTruth, UsedCornersFile, align_rigid, corner_errors_px
 
 BOARD_POSES = 40
@@ -65,7 +66,9 @@ def test_the_step_writes_cameras_report_and_pictures(root):
     for picture in stage_report["pictures"]:
         image = cv2.imread(str(layout.absolute(picture)))
         assert image is not None and image.shape[0] >= 200 and image.std() > 5
-    report = json.loads(report_file(layout, "S1").read_text())
+    report = schema.read(report_file(layout, "S1"), "calibration-report")
+    found, _ = validate_root(root)
+    assert not [f for f in found if f[0].startswith(("reports/calibrate/", "subjects/S1/export/"))], found
     assert [c["serial"] for c in report["cameras"]] == list(cameras)
     assert all(c["views_used"] >= 10 for c in report["cameras"])
     assert report["rms_px"] == pytest.approx(metrics["reproj_rms_px"])
@@ -117,10 +120,25 @@ def test_exports_read_back(root):
             assert np.allclose(image.cam_from_world().matrix(), camera.world_2_cam.matrix[:3], atol=1e-9)
             params = reconstruction.cameras[image.camera_id].params
             assert np.allclose(params[:4], [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] + 0.5, camera.K[1, 2] + 0.5])
-    poses, Ks = read_nersemble(layout.nersemble_camera_params("S1"))
+        # points3D: the board corners kept in two or more cameras; every track element is a 2D point of an
+        # image that sees the point (COLMAP's own projection lands on it).
+        assert reconstruction.num_points3D() > 300
+        worst = 0.0
+        for point_id, point in reconstruction.points3D.items():
+            assert point.track.length() >= 2
+            for element in point.track.elements:
+                image = reconstruction.images[element.image_id]
+                point2d = image.points2D[element.point2D_idx]
+                assert point2d.point3D_id == point_id
+                camera = reconstruction.cameras[image.camera_id]
+                projected = np.asarray(camera.img_from_cam(image.cam_from_world() * point.xyz)).ravel()
+                worst = max(worst, float(np.linalg.norm(projected - point2d.xy)))
+        assert worst < 0.5, worst
+    poses, K = read_nersemble(layout.nersemble_camera_params("S1"))
     assert set(poses) == set(cameras)
+    assert K[0, 0] == K[1, 1] and (K[0, 2], K[1, 2]) == (319.5, 219.5)
     for serial, camera in cameras.items():
-        assert poses[serial].allclose(camera.world_2_cam, atol=1e-12) and np.allclose(Ks[serial], camera.K)
+        assert poses[serial].allclose(camera.world_2_cam, atol=1e-12)
     transforms = read_transforms_world_2_cam(layout.export_dir("S1", "transforms") / "transforms_train.json")
     assert set(transforms) == set(cameras)
     for serial, camera in cameras.items():

@@ -114,8 +114,11 @@ class Track(Step):
 
 class TrackExport(Step):
     name = "track-export"
-    help = "GaussianAvatars-ready folder of a subject: undistorted images, fg_masks, flame_param, transforms"
-    version = "2"
+    help = ("GaussianAvatars-ready folder of a subject: images and fg_masks resampled to the centred pinhole "
+            "GaussianAvatars assumes, flame_param, transforms")
+    version = "3"
+    """Its own version: bumped when the export changes and the tracking does not (3: resampled to
+    GaussianAvatars' camera)."""
     axes = ("subject",)
     config = TrackConfig
     after = ("track", "split")
