@@ -3,6 +3,7 @@ from __future__ import annotations
 import marshal
 import os
 import pickle
+import time
 from pathlib import Path
 
 import numpy as np
@@ -182,3 +183,101 @@ def test_garbage_is_a_format_error(tmp_path: Path) -> None:
     npy.write_bytes(b"\x93NUMPY\x09\x00")
     with pytest.raises(PickleFormatError, match="landmark_embedding.npy"):
         load_npy(npy)
+
+
+_RECONSTRUCT = np.empty(0).__reduce__()[0]
+
+
+class _ForgedDtype:
+    """Pickles as numpy.dtype('V8') whose BUILD state declares an object field with flags cleared."""
+
+    def __reduce__(self):
+        state = (3, "|", None, ("a",), {"a": (np.dtype(object), 0)}, 8, 1, 0)
+        return (np.dtype, ("V8", False, True), state)
+
+
+class _ForgedArray:
+    """Pickles as an ndarray of the forged dtype whose raw bytes would be read as object pointers."""
+
+    def __reduce__(self):
+        return (_RECONSTRUCT, (np.ndarray, (0,), b"b"), (1, (1,), _ForgedDtype(), False, b"\0" * 8))
+
+
+def test_forged_object_dtype_is_refused_before_any_element() -> None:
+    with pytest.raises(UnsafePickleError, match=r"forged\.pkl: .*dtype"):
+        loads(pickle.dumps({"v_template": _ForgedArray()}, protocol=2), "forged.pkl")
+
+
+def test_dtype_state_with_cleared_flags_is_refused() -> None:
+    class _ObjectWithoutFlags:
+        def __reduce__(self):
+            return (np.dtype, ("O8", False, True), (3, "|", None, None, None, -1, -1, 0))
+
+    with pytest.raises(UnsafePickleError, match=r"flags\.pkl: .*dtype"):
+        loads(pickle.dumps([_ObjectWithoutFlags()], protocol=2), "flags.pkl")
+
+
+@pytest.mark.parametrize("protocol", [2, 5])
+def test_structured_arrays_are_refused(protocol: int) -> None:
+    structured = np.zeros(3, dtype=[("a", "<f8"), ("b", "<i4")])
+    with pytest.raises(UnsafePickleError, match=r"struct\.pkl: .*dtype"):
+        loads(pickle.dumps({"f": structured}, protocol=protocol), "struct.pkl")
+
+
+def test_require_array_refuses_structured_and_string_arrays() -> None:
+    for value in (np.zeros(2, dtype=[("a", "f8")]), np.array(["x", "y"])):
+        with pytest.raises(PickleFormatError, match="model.pkl: f"):
+            require_array(value, "model.pkl: f")
+
+
+@pytest.mark.parametrize("protocol", [0, 2, 5])
+def test_plain_numeric_and_bool_arrays_round_trip(protocol: int) -> None:
+    data = {"b": np.array([True, False]), "i": np.arange(6, dtype=">i4").reshape(2, 3),
+            "u": np.arange(4, dtype=np.uint8), "c": np.array([1 + 2j]), "s": np.float32(2.5),
+            "fortran": np.asfortranarray(np.arange(6.0).reshape(2, 3)), "empty": np.zeros((0, 3))}
+    out = loads(pickle.dumps(data, protocol=protocol), "plain.pkl")
+    for key, value in data.items():
+        np.testing.assert_array_equal(out[key], value)
+        assert np.asarray(out[key]).dtype == np.asarray(value).dtype
+
+
+def test_array_with_short_raw_data_is_refused() -> None:
+    class _Short:
+        def __reduce__(self):
+            return (_RECONSTRUCT, (np.ndarray, (0,), b"b"), (1, (4,), np.dtype("f8"), False, b"\0" * 8))
+
+    with pytest.raises(PickleFormatError, match="short.pkl"):
+        loads(pickle.dumps([_Short()], protocol=2), "short.pkl")
+
+
+def test_self_referencing_structures_name_the_file(chumpy_pickle, chumpy_node) -> None:
+    loop: list = []
+    loop.append(loop)
+    table: dict = {}
+    table["self"] = table
+    for value in (loop, table):
+        with pytest.raises(PickleFormatError, match=r"cycle\.pkl: .*refers to itself"):
+            loads(pickle.dumps(value, protocol=2), "cycle.pkl")
+    # A chumpy node whose operand is the node itself (BUILD after the memo PUT).
+    node = b"cchumpy.ch_ops\nadd\n)\x81q\x07}(X\x01\x00\x00\x00ah\x07X\x01\x00\x00\x00bK\x01ub"
+    with pytest.raises(PickleFormatError, match=r"cycle\.pkl: .*refers to itself"):
+        loads(chumpy_pickle({"v": node}), "cycle.pkl")
+
+
+def test_deep_nesting_names_the_file() -> None:
+    stream = b"\x80\x02" + b"]" * 100_000 + b"a" * 99_999 + b"."
+    with pytest.raises(PickleFormatError, match=r"deep\.pkl: .*nested deeper"):
+        loads(stream, "deep.pkl")
+
+
+def test_billion_laughs_fails_fast() -> None:
+    # Ten lists, each holding the previous one ten times: 10**10 leaves from a few hundred bytes.
+    stream = b"\x80\x02K\x00q\x00"
+    for level in range(1, 11):
+        stream += b"]q" + bytes([level]) + b"(" + (b"h" + bytes([level - 1])) * 10 + b"e0"
+    stream += b"h\x0a."
+    assert len(stream) < 300
+    start = time.perf_counter()
+    with pytest.raises(PickleFormatError, match=r"laughs\.pkl: .*items"):
+        loads(stream, "laughs.pkl")
+    assert time.perf_counter() - start < 5.0

@@ -98,20 +98,152 @@ def _storage_from_bytes(payload: bytes | str) -> Any:
     return torch.load(io.BytesIO(payload), weights_only=True)
 
 
+PLAIN_KINDS = "biufc"
+"""numpy dtype kinds an array from a FLAME file may have: bool, integers, floats, complex."""
+
+MAX_ELEMENTS = 1 << 28
+"""Most elements one array may hold (FLAME 2023's posedirs have about 7e6)."""
+
+MAX_DEPTH = 100
+"""Deepest container nesting :func:`to_plain` follows (FLAME files nest fewer than ten levels)."""
+
+MAX_ITEMS = 10_000_000
+"""Most objects the loaded structure may expand to, a shared reference counted each time it is
+reached (bounds "billion laughs" pickles, whose memo references nest exponentially)."""
+
+MAX_FILE_BYTES = 4 << 30
+"""Largest FLAME file read (FLAME 2023 with its masks is about 100 MB)."""
+
+
+class PickledDtype:
+    """``numpy.dtype(code)`` as a pickle asks for it: only a plain numeric, bool or object code,
+    and a BUILD state only if it is exactly the state numpy writes for that code (numpy's own
+    ``dtype.__setstate__`` would accept fields, subarrays and cleared flags, i.e. forged
+    object pointers)."""
+
+    def __init__(self, code: Any, align: Any = False, copy: Any = True) -> None:
+        if not isinstance(code, str) or align:
+            raise UnsafePickleError(f"numpy.dtype({code!r}, align={align!r}) is not a plain dtype")
+        try:
+            dtype = np.dtype(code)
+        except TypeError as exc:
+            raise UnsafePickleError(f"numpy.dtype({code!r}) is not a dtype ({exc})") from exc
+        if dtype.kind not in PLAIN_KINDS + "O" or dtype.fields is not None or dtype.subdtype is not None:
+            raise UnsafePickleError(f"numpy.dtype({code!r}) is not a plain numeric / bool dtype")
+        self.dtype = dtype
+
+    def __setstate__(self, state: Any) -> None:
+        order = state[1] if isinstance(state, tuple) and len(state) > 1 else None
+        dtype = self.dtype.newbyteorder(order) if order in ("<", ">") else self.dtype
+        expected = dtype.__reduce__()[2]
+        same = isinstance(state, tuple) and state[0] in (3, 4) and state[1:8] == expected[1:8]
+        if not same or state[8:] not in ((), (None,)):
+            raise UnsafePickleError(
+                f"numpy.dtype({self.dtype.str!r}) with state {state!r}: only the state numpy writes "
+                f"for that dtype ({expected!r}) is allowed")
+        self.dtype = dtype
+
+
+def _plain_dtype(spec: Any, what: str, *, objects: bool = False) -> np.dtype:
+    if not isinstance(spec, PickledDtype):
+        raise UnsafePickleError(f"{what}: dtype given as {type(spec).__name__}, expected numpy.dtype")
+    if spec.dtype.kind == "O" and not objects:
+        raise UnsafePickleError(f"{what}: object dtype is not allowed here")
+    return spec.dtype
+
+
+def _element_count(shape: Any, what: str) -> int:
+    if not isinstance(shape, tuple) or not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise PickleFormatError(f"{what}: shape {shape!r} is not a tuple of non-negative ints")
+    count = 1
+    for n in shape:
+        count *= n
+    if count > MAX_ELEMENTS:
+        raise PickleFormatError(f"{what}: shape {shape} holds {count} elements, more than {MAX_ELEMENTS}")
+    return count
+
+
+def _as_bytes(raw: Any, what: str) -> bytes:
+    if isinstance(raw, str):  # Python 2 pickles read with encoding='latin1'
+        return raw.encode("latin1")
+    if isinstance(raw, (bytes, bytearray)):
+        return bytes(raw)
+    if isinstance(raw, pickle.PickleBuffer):
+        return bytes(raw.raw())
+    raise PickleFormatError(f"{what}: raw data is {type(raw).__name__}, expected bytes")
+
+
+def _array_from_bytes(raw: Any, dtype: np.dtype, shape: tuple, fortran: bool, what: str) -> np.ndarray:
+    count = _element_count(shape, what)
+    data = _as_bytes(raw, what)
+    if len(data) != count * dtype.itemsize:
+        raise PickleFormatError(f"{what}: {len(data)} bytes of data for shape {shape} of {dtype} "
+                                f"({count * dtype.itemsize} expected)")
+    flat = np.frombuffer(data, dtype=dtype, count=count)
+    return flat.reshape(shape, order="F" if fortran else "C").copy()
+
+
+def _array_from_objects(raw: Any, shape: tuple, fortran: bool, what: str) -> np.ndarray:
+    count = _element_count(shape, what)
+    if not isinstance(raw, list) or len(raw) != count:
+        raise UnsafePickleError(f"{what}: an object array's data must be a list of {count} items")
+    flat = np.empty(count, dtype=object)
+    for i, item in enumerate(raw):
+        flat[i] = item
+    return flat.reshape(shape, order="F" if fortran else "C")
+
+
+class PickledArray:
+    """What ``numpy._core.multiarray._reconstruct`` returns here: an empty holder whose BUILD
+    state (shape, dtype, order, data) is validated and turned into a new ndarray by this module,
+    never by ``ndarray.__setstate__``. :func:`to_plain` replaces the holder by ``array``."""
+
+    array: np.ndarray | None = None
+
+    def __setstate__(self, state: Any) -> None:
+        if not isinstance(state, tuple) or len(state) not in (4, 5):
+            raise PickleFormatError(f"ndarray state {type(state).__name__} is not numpy's layout")
+        shape, spec, fortran, raw = state[-4:]
+        dtype = _plain_dtype(spec, "ndarray", objects=True)
+        if dtype.kind == "O":
+            self.array = _array_from_objects(raw, shape, bool(fortran), "ndarray")
+        else:
+            self.array = _array_from_bytes(raw, dtype, shape, bool(fortran), "ndarray")
+
+
+def _reconstruct(cls: Any, shape: Any, typecode: Any) -> PickledArray:
+    if cls is not np.ndarray:
+        raise UnsafePickleError(f"numpy _reconstruct of {cls!r} is not allowed (only numpy.ndarray)")
+    return PickledArray()
+
+
+def _scalar(spec: Any, raw: Any = None) -> np.generic:
+    dtype = _plain_dtype(spec, "numpy scalar")
+    return _array_from_bytes(raw, dtype, (), False, "numpy scalar")[()]
+
+
+def _frombuffer(buffer: Any, spec: Any, shape: Any, order: Any) -> np.ndarray:
+    return _array_from_bytes(buffer, _plain_dtype(spec, "numpy array"), shape, order == "F", "numpy array")
+
+
+def _empty_bytes(*args: Any) -> bytes:
+    # Protocol 0/1 pickles write an empty bytes object as __builtin__.bytes().
+    if args:
+        raise UnsafePickleError(f"bytes{args!r} is not allowed (only bytes())")
+    return b""
+
+
 def _numpy_globals() -> dict[tuple[str, str], Any]:
-    # Taken from numpy's own reducers so numpy 1.x names (numpy.core.*) and 2.x names
-    # (numpy._core.*) both resolve to the functions this numpy has.
-    reconstruct = np.empty(0).__reduce__()[0]
-    scalar = np.float64(0).__reduce__()[0]
-    frombuffer = np.empty(1).__reduce_ex__(5)[0]
+    # numpy 1.x names (numpy.core.*) and 2.x names (numpy._core.*) both map to the validating
+    # builders above; numpy's own _reconstruct and dtype are never handed to the pickle.
     table: dict[tuple[str, str], Any] = {
         ("numpy", "ndarray"): np.ndarray,
-        ("numpy", "dtype"): np.dtype,
+        ("numpy", "dtype"): PickledDtype,
     }
     for core in ("numpy.core", "numpy._core"):
-        table[(f"{core}.multiarray", "_reconstruct")] = reconstruct
-        table[(f"{core}.multiarray", "scalar")] = scalar
-        table[(f"{core}.numeric", "_frombuffer")] = frombuffer
+        table[(f"{core}.multiarray", "_reconstruct")] = _reconstruct
+        table[(f"{core}.multiarray", "scalar")] = _scalar
+        table[(f"{core}.numeric", "_frombuffer")] = _frombuffer
     return table
 
 
@@ -141,6 +273,7 @@ def _allowed_globals() -> dict[tuple[str, str], Any]:
         table[(builtins_name, "set")] = set
         table[(builtins_name, "frozenset")] = frozenset
         table[(builtins_name, "object")] = object
+        table[(builtins_name, "bytes")] = _empty_bytes
     for copyreg_name in ("copyreg", "copy_reg"):
         table[(copyreg_name, "_reconstructor")] = _reconstructor
     table[("_codecs", "encode")] = _encode_latin1
@@ -198,22 +331,29 @@ def _chumpy_term(node: ChumpyNode, term: str, where: str) -> Any:
     return node.state[term]
 
 
-def _operand(value: Any, where: str) -> Any:
-    return _evaluate(value, where) if isinstance(value, ChumpyNode) else value
+def _operand(value: Any, where: str) -> np.ndarray:
+    return _evaluate(value, where) if isinstance(value, ChumpyNode) else np.asarray(value)
 
 
 def _evaluate(node: ChumpyNode, where: str) -> np.ndarray:
-    """The array a chumpy expression stands for (chumpy's compute_r for the kinds FLAME uses)."""
+    """The array a chumpy expression stands for (chumpy's compute_r for the kinds FLAME uses);
+    ``node.state`` is already plain (see :func:`to_plain`)."""
     kind = node.kind
     if kind == "chumpy.ch.Ch":
-        return np.asarray(_operand(_chumpy_term(node, "x", where), where))
+        return _operand(_chumpy_term(node, "x", where), where)
     if kind in _CHUMPY_REORDER:
-        source = np.asarray(_operand(_chumpy_term(node, "a", where), where))
+        source = _operand(_chumpy_term(node, "a", where), where)
         return _CHUMPY_REORDER[kind](source, node.state)
     if kind in _CHUMPY_BINARY:
         a = _operand(_chumpy_term(node, "a", where), where)
         b = _operand(_chumpy_term(node, "b", where), where)
-        return np.asarray(_CHUMPY_BINARY[kind](np.asarray(a), np.asarray(b)))
+        try:
+            shape = np.broadcast_shapes(a.shape, b.shape)
+        except ValueError as exc:
+            raise PickleFormatError(f"{where}: {kind} of shapes {a.shape} and {b.shape} ({exc})") from exc
+        if int(np.prod(shape)) > max(a.size, b.size):
+            raise PickleFormatError(f"{where}: {kind} of shapes {a.shape} and {b.shape} would grow to {shape}")
+        return np.asarray(_CHUMPY_BINARY[kind](a, b))
     raise PickleFormatError(f"{where}: chumpy expression {kind} cannot be evaluated without chumpy")
 
 
@@ -240,28 +380,104 @@ def _is_torch_tensor(value: Any) -> bool:
     return type(value).__module__.startswith("torch") and hasattr(value, "detach")
 
 
+_ATOMS = (str, bytes, int, float, complex, bool, type(None), np.generic)
+
+
+class _Plainer:
+    """One :func:`to_plain` walk: a memo (shared references are converted once, so the result
+    keeps the sharing), a depth bound, a refusal of cycles and a bound on the expanded size."""
+
+    def __init__(self, root: str) -> None:
+        self.root = root
+        self.memo: dict[int, tuple[Any, int]] = {}
+        self.active: set[int] = set()
+
+    def _error(self, where: str, text: str) -> PickleFormatError:
+        inner = where[len(self.root):] if where.startswith(self.root) else where
+        if len(inner) > 80:
+            inner = f"{inner[:40]}...{inner[-30:]}"
+        return PickleFormatError(f"{self.root}: {text}" + (f" (at {inner})" if inner else ""))
+
+    def convert(self, value: Any, where: str, depth: int = 0) -> tuple[Any, int]:
+        """The plain form of ``value`` and how many objects it expands to."""
+        if isinstance(value, _ATOMS):
+            return value, 1
+        if depth > MAX_DEPTH:
+            raise self._error(where, f"nested deeper than {MAX_DEPTH} levels")
+        key = id(value)
+        if key in self.active:
+            raise self._error(where, "the structure refers to itself (a cycle)")
+        if key not in self.memo:
+            self.active.add(key)
+            try:
+                self.memo[key] = self._convert(value, where, depth + 1)
+            finally:
+                self.active.discard(key)
+        return self.memo[key]
+
+    def _items(self, pairs: Any, where: str, depth: int) -> tuple[list[tuple[Any, Any]], int]:
+        out, total = [], 1
+        for label, item in pairs:
+            plain, count = self.convert(item, f"{where}[{label!r}]", depth)
+            total += count
+            if total > MAX_ITEMS:
+                raise self._error(where, f"the structure expands to more than {MAX_ITEMS} items")
+            out.append((label, plain))
+        return out, total
+
+    def _convert(self, value: Any, where: str, depth: int) -> tuple[Any, int]:
+        if isinstance(value, PickledArray):
+            if value.array is None:
+                raise self._error(where, "numpy array without its data (no BUILD state)")
+            return self.convert(value.array, where, depth)
+        if isinstance(value, PickledDtype):
+            return value.dtype, 1
+        if isinstance(value, ChumpyNode):
+            return self._chumpy(value, where, depth)
+        if _is_torch_tensor(value):
+            return value.detach().cpu().numpy(), 1
+        if isinstance(value, np.ndarray):
+            if value.dtype != object:
+                return value, 1
+            items, total = self._items(enumerate(value.ravel()), where, depth)
+            flat = np.empty(value.size, dtype=object)
+            for i, item in items:
+                flat[i] = item
+            return flat.reshape(value.shape), total
+        if sp.issparse(value):
+            items, total = self._items(vars(value).items(), where, depth)
+            vars(value).update(items)
+            return value, total
+        if isinstance(value, dict):
+            items, total = self._items(value.items(), where, depth)
+            return type(value)(items) if isinstance(value, OrderedDict) else dict(items), total
+        if isinstance(value, (list, tuple, set, frozenset)):
+            items, total = self._items(enumerate(value), where, depth)
+            return type(value)(item for _, item in items), total
+        return value, 1
+
+    def _chumpy(self, node: ChumpyNode, where: str, depth: int) -> tuple[Any, int]:
+        items, total = self._items(node.state.items(), where, depth)
+        plain = object.__new__(type(node))
+        plain.args, plain.state = node.args, dict(items)
+        try:
+            return _evaluate(plain, where), total
+        except PickleFormatError as exc:
+            log.warning("%s", exc)
+            return plain, total
+
+
 def to_plain(value: Any, where: str) -> Any:
-    """``value`` with chumpy expressions evaluated and torch tensors turned into numpy arrays.
+    """``value`` with chumpy expressions evaluated, torch tensors turned into numpy arrays and
+    pickled arrays into the validated ndarrays they hold.
 
     Dicts, lists and tuples are converted item by item. A chumpy kind that cannot be evaluated
     is left as its :class:`ChumpyNode` (with a warning), so a file whose unused keys hold
     exotic expressions still loads; :func:`require_array` turns such a node into an error.
+    Cycles, nesting deeper than :data:`MAX_DEPTH` and structures that expand to more than
+    :data:`MAX_ITEMS` objects raise :class:`PickleFormatError` naming ``where``.
     """
-    if isinstance(value, ChumpyNode):
-        try:
-            return _evaluate(value, where)
-        except PickleFormatError as exc:
-            log.warning("%s", exc)
-            return value
-    if _is_torch_tensor(value):
-        return value.detach().cpu().numpy()
-    if isinstance(value, dict):
-        return {key: to_plain(item, f"{where}[{key!r}]") for key, item in value.items()}
-    if isinstance(value, list):
-        return [to_plain(item, f"{where}[{i}]") for i, item in enumerate(value)]
-    if isinstance(value, tuple):
-        return tuple(to_plain(item, f"{where}[{i}]") for i, item in enumerate(value))
-    return value
+    return _Plainer(where).convert(value, where)[0]
 
 
 def _rebuilt_sparse(matrix: sp.spmatrix, where: str) -> sp.csc_matrix:
@@ -284,10 +500,11 @@ def require_array(value: Any, where: str) -> np.ndarray | sp.spmatrix:
         return np.asarray(_evaluate(value, where))
     if sp.issparse(value):
         return _rebuilt_sparse(value, where)
-    if isinstance(value, np.ndarray) and value.dtype != object:
-        return value
-    if isinstance(value, (list, tuple, int, float)):
-        return np.asarray(value)
+    if isinstance(value, (np.ndarray, np.generic, list, tuple, int, float)):
+        array = np.asarray(value) if not isinstance(value, np.ndarray) else value
+        if array.dtype.kind not in PLAIN_KINDS:
+            raise PickleFormatError(f"{where}: expected a numeric array, found dtype {array.dtype}")
+        return array
     raise PickleFormatError(f"{where}: expected an array, found {type(value).__name__}")
 
 
@@ -300,7 +517,17 @@ def load_pickle(path: str | Path) -> Any:
     """Restricted unpickling of a FLAME-format pickle (``generic_model.pkl``, ``flame2023.pkl``,
     ``FLAME_masks.pkl``), with chumpy evaluated to numpy."""
     path = Path(path)
-    return loads(path.read_bytes(), str(path))
+    return loads(_read(path), str(path))
+
+
+def _read(path: Path) -> bytes:
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise PickleFormatError(f"{path}: {size} bytes, more than the {MAX_FILE_BYTES} a FLAME file may have")
+        return path.read_bytes()
+    except OSError as exc:
+        raise PickleFormatError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
 
 
 def _npy_header(data: bytes, source: str) -> tuple[dict[str, Any], int]:
@@ -331,16 +558,21 @@ def load_npy(path: str | Path) -> Any:
     the dict itself. Plain numeric files return their array.
     """
     path = Path(path)
-    data = path.read_bytes()
+    data = _read(path)
     header, offset = _npy_header(data, str(path))
-    dtype = np.dtype(header["descr"])
-    shape = tuple(header["shape"])
-    if dtype.hasobject:
+    try:
+        dtype = np.dtype(header["descr"])
+    except TypeError as exc:
+        raise PickleFormatError(f"{path}: .npy dtype {header['descr']!r} ({exc})") from exc
+    if dtype == object:
         array = loads(data[offset:], str(path))
+    elif dtype.kind in PLAIN_KINDS and dtype.fields is None and dtype.subdtype is None:
+        try:
+            array = _array_from_bytes(data[offset:], dtype, tuple(header["shape"]), bool(header["fortran_order"]), "")
+        except PickleFormatError as exc:
+            raise PickleFormatError(f"{path}{exc}") from exc
     else:
-        count = int(np.prod(shape))
-        array = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
-        array = array.reshape(shape, order="F" if header["fortran_order"] else "C").copy()
+        raise PickleFormatError(f"{path}: .npy dtype {dtype} is not a plain numeric / bool dtype")
     if isinstance(array, np.ndarray) and array.dtype == object and array.shape == ():
-        return to_plain(array.item(), str(path))
+        return array.item()
     return array
