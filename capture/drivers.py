@@ -31,6 +31,28 @@ class LoadedFrame:
     """SHA-256 of the file's bytes (of the whole video for video frames)."""
 
 
+def frame_path(camera_dir: Path, name: str, frames_csv: Path) -> tuple[Path, str | None]:
+    """The file a frames.csv row names, and a warning when it is a symlink leading out.
+
+    The name must stay inside the camera folder (the folder the ingest steps fingerprint):
+    an absolute path, ``..`` or a symlinked folder leading out is refused (FrameReadError).
+    The frame file itself may be a symlink to a file elsewhere (raw data on another disk):
+    it is followed, since the fingerprint hashes what a symlinked file points to, and warned.
+    """
+    folder = Path(camera_dir).resolve()
+    candidate = Path(camera_dir) / name
+    parent = candidate.parent.resolve()
+    if Path(name).is_absolute() or (parent != folder and folder not in parent.parents) or candidate.name in ("", ".", ".."):
+        raise FrameReadError(f"{frames_csv}: file {name!r} leads outside the camera folder {camera_dir}; "
+                             "frames must be files inside it")
+    if not candidate.is_symlink():
+        return candidate, None
+    target = candidate.resolve()
+    if target.parent == folder or folder in target.parents:
+        return candidate, None
+    return candidate, f"{candidate}: symlink to {target}, outside the camera folder (followed)"
+
+
 def load_frame(path: Path) -> LoadedFrame:
     """Decode one frame file; raises FrameReadError (truncated, corrupt, unknown kind)."""
     path = Path(path)

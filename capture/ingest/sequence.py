@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from capture.demosaic import linear_to_srgb8
-from capture.drivers import FrameReadError, load_frame
+from capture.drivers import FrameReadError, frame_path, load_frame
 from capture.ingest.config import IngestConfig
 from capture.ingest.source import IngestSource
 from capture.ingest.steps import Encoder, Manifest, load_corrections, write
@@ -76,8 +76,9 @@ def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
             k = int(cam_sync.trigger_of_row[row_index])
             if k < 0 or k >= n or not valid[k]:
                 continue
-            path = rec.camera_dir(take.take, serial) / row.file
             try:
+                path, warning = frame_path(rec.camera_dir(take.take, serial), row.file, rec.frames_csv(take.take, serial))
+                warnings += [f"camera {serial} frame {k}: {warning}"] if warning else []
                 frame = load_frame(path)
             except FrameReadError as exc:
                 valid[k] = False

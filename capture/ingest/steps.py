@@ -287,14 +287,17 @@ def load_corrections(path: Path) -> Corrections:
 
 def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):  # noqa: ANN202
     """(serial, position, LoadedFrame or None, path) for every frame of a capture take."""
-    from capture.drivers import FrameReadError, load_frame
+    from capture.drivers import FrameReadError, frame_path, load_frame
     from capture.recording import read_frames_csv
 
     rec = source.layout
     for serial in cameras:
-        for position, row in enumerate(read_frames_csv(rec.frames_csv(take, serial))):
+        csv_path = rec.frames_csv(take, serial)
+        for position, row in enumerate(read_frames_csv(csv_path)):
             path = rec.camera_dir(take, serial) / row.file
             try:
+                path, warning = frame_path(rec.camera_dir(take, serial), row.file, csv_path)
+                warnings += [warning] if warning else []
                 yield serial, position, load_frame(path), path
             except FrameReadError as exc:
                 warnings.append(str(exc))

@@ -1,0 +1,78 @@
+"""Frame files a hostile or unlucky recording points at: paths leading out of the camera
+folder, symlinks, FIFOs and devices, frames of the wrong size. Tiny hand-made takes."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from capture.ingest.source import IngestSource, SourceTake
+from capture.ingest.steps import _frames
+from capture.recording import FrameRecord, RecordingLayout, write_frames_csv
+from gsdata.fingerprint import Fingerprinter
+
+SERIAL = "cam0"
+TAKE = "S1_SA1"
+
+
+def _png(path: Path, width: int = 16, height: int = 12, value: int = 128) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.full((height, width, 3), value, np.uint8))
+    return path
+
+
+def _take(recording: Path, names: list[str]) -> IngestSource:
+    rec = RecordingLayout(recording)
+    rows = [FrameRecord(i, i, i * 33_000_000, 3000, name) for i, name in enumerate(names)]
+    rec.camera_dir(TAKE, SERIAL).mkdir(parents=True, exist_ok=True)
+    write_frames_csv(rec.frames_csv(TAKE, SERIAL), rows)
+    return IngestSource("S1", recording, "0" * 64, (SourceTake(TAKE, "charuco", None, None, (SERIAL,)),), ())
+
+
+def _read(source: IngestSource) -> tuple[list, list[str]]:
+    warnings: list[str] = []
+    frames = [(index, frame is not None) for _, index, frame, _ in _frames(source, TAKE, [SERIAL], warnings)]
+    return frames, warnings
+
+
+def test_frame_paths_leading_out_of_the_camera_folder_are_refused(tmp_path: Path) -> None:
+    recording = tmp_path / "recording"
+    outside = _png(tmp_path / "elsewhere" / "valid.png")
+    source = _take(recording, ["00000000.png", "../../../../../../etc/passwd", str(outside), "../cam1/x.png"])
+    camera = source.layout.camera_dir(TAKE, SERIAL)
+    _png(camera / "00000000.png")
+    _png(source.layout.camera_dir(TAKE, "cam1") / "x.png")
+    frames, warnings = _read(source)
+    assert frames == [(0, True), (1, False), (2, False), (3, False)]
+    refused = [w for w in warnings if "outside the camera folder" in w]
+    assert len(refused) == 3
+    assert all(str(source.layout.frames_csv(TAKE, SERIAL)) in w for w in refused)
+    assert any("etc/passwd" in w for w in refused) and any(str(outside) in w for w in refused)
+
+
+def test_a_frame_symlink_leading_out_is_followed_warned_and_fingerprinted(tmp_path: Path) -> None:
+    recording = tmp_path / "recording"
+    target = _png(tmp_path / "elsewhere" / "frame.png")
+    source = _take(recording, ["00000000.png"])
+    camera = source.layout.camera_dir(TAKE, SERIAL)
+    (camera / "00000000.png").symlink_to(target)
+    frames, warnings = _read(source)
+    assert frames == [(0, True)]
+    assert any("symlink" in w and str(target) in w for w in warnings)
+    before = Fingerprinter().path(str(camera))
+    _png(target, value=7)
+    assert Fingerprinter().path(str(camera)) != before
+
+
+def test_a_symlinked_folder_leading_out_is_refused(tmp_path: Path) -> None:
+    recording = tmp_path / "recording"
+    _png(tmp_path / "elsewhere" / "frame.png")
+    source = _take(recording, ["sub/frame.png"])
+    (source.layout.camera_dir(TAKE, SERIAL) / "sub").symlink_to(tmp_path / "elsewhere")
+    frames, warnings = _read(source)
+    assert frames == [(0, False)]
+    assert any("outside the camera folder" in w and "sub/frame.png" in w for w in warnings)
