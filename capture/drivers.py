@@ -4,6 +4,8 @@ video file per camera (PyAV). Every reader returns linear RGB float32 in [0, 1].
 from __future__ import annotations
 
 import hashlib
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +19,12 @@ from capture.srgb import srgb_to_linear
 RAW_SUFFIXES = (".dng", ".raw")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi")
+
+MAX_FRAME_BYTES = 1 << 30
+"""Largest frame file read (a 3208x2200 16-bit raw frame is 14 MB)."""
+
+MAX_VIDEO_BYTES = 64 << 30
+"""Largest per-camera video file read."""
 
 
 class FrameReadError(ValueError):
@@ -53,14 +61,31 @@ def frame_path(camera_dir: Path, name: str, frames_csv: Path) -> tuple[Path, str
     return candidate, f"{candidate}: symlink to {target}, outside the camera folder (followed)"
 
 
-def load_frame(path: Path) -> LoadedFrame:
-    """Decode one frame file; raises FrameReadError (truncated, corrupt, unknown kind)."""
-    path = Path(path)
-    suffix = path.suffix.lower()
+def read_regular_file(path: Path, limit: int) -> bytes:
+    """The bytes of ``path``, refused (FrameReadError) unless it is a regular file of at most
+    ``limit`` bytes: a FIFO would block forever and /dev/zero never ends."""
     try:
-        data = path.read_bytes()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as exc:
         raise FrameReadError(f"{path}: cannot read: {exc.strerror}") from exc
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FrameReadError(f"{path}: not a regular file (a FIFO, device or socket); a frame must be a file")
+        if st.st_size > limit:
+            raise FrameReadError(f"{path}: {st.st_size} bytes, more than the {limit} bytes a frame may have")
+        try:
+            return fh.read(limit + 1)
+        except OSError as exc:
+            raise FrameReadError(f"{path}: cannot read: {exc.strerror}") from exc
+
+
+def load_frame(path: Path) -> LoadedFrame:
+    """Decode one frame file; raises FrameReadError (truncated, corrupt, unknown kind, not a
+    regular file, larger than :data:`MAX_FRAME_BYTES`)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    data = read_regular_file(path, MAX_FRAME_BYTES)
     digest = hashlib.sha256(data).hexdigest()
     if suffix in RAW_SUFFIXES:
         try:
@@ -69,7 +94,7 @@ def load_frame(path: Path) -> LoadedFrame:
             raise FrameReadError(str(exc)) from exc
         return LoadedFrame(demosaic(raw.bayer, raw.pattern, raw.black_level, raw.white_level), digest)
     if suffix in IMAGE_SUFFIXES:
-        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
         if image is None or image.ndim != 3:
             raise FrameReadError(f"{path}: not a decodable colour {suffix[1:].upper()} image (truncated or corrupt)")
         scale = 65535.0 if image.dtype == np.uint16 else 255.0
@@ -84,7 +109,7 @@ def video_frames(path: Path):  # noqa: ANN201 - iterator of LoadedFrame
     import av
 
     path = Path(path)
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = hashlib.sha256(read_regular_file(path, MAX_VIDEO_BYTES)).hexdigest()
     try:
         with av.open(str(path)) as container:
             for frame in container.decode(video=0):

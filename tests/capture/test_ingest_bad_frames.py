@@ -76,3 +76,39 @@ def test_a_symlinked_folder_leading_out_is_refused(tmp_path: Path) -> None:
     frames, warnings = _read(source)
     assert frames == [(0, False)]
     assert any("outside the camera folder" in w and "sub/frame.png" in w for w in warnings)
+
+
+def test_a_fifo_frame_is_refused_without_hanging(tmp_path: Path) -> None:
+    import threading
+
+    source = _take(tmp_path / "recording", ["00000000.png"])
+    fifo = source.layout.camera_dir(TAKE, SERIAL) / "00000000.png"
+    os.mkfifo(fifo)
+    result: list = []
+    reader = threading.Thread(target=lambda: result.append(_read(source)), daemon=True)
+    reader.start()
+    reader.join(timeout=20)
+    if reader.is_alive():  # unblock the reader before failing
+        with open(fifo, "wb"):
+            pass
+        pytest.fail("reading a FIFO frame hangs")
+    frames, warnings = result[0]
+    assert frames == [(0, False)]
+    assert any(str(fifo) in w and "not a regular file" in w for w in warnings)
+
+
+def test_a_device_frame_and_an_oversized_frame_are_refused(tmp_path: Path, monkeypatch) -> None:
+    import capture.drivers
+
+    source = _take(tmp_path / "recording", ["00000000.png", "00000001.png"])
+    camera = source.layout.camera_dir(TAKE, SERIAL)
+    _png(camera / "00000000.png", width=64, height=64)
+    monkeypatch.setattr(capture.drivers, "MAX_FRAME_BYTES", 64)
+    if Path("/dev/zero").exists():
+        (camera / "00000001.png").symlink_to("/dev/zero")
+    frames, warnings = _read(source)
+    assert frames[0] == (0, False)
+    assert any("00000000.png" in w and "more than the 64 bytes" in w for w in warnings)
+    if Path("/dev/zero").exists():
+        assert frames[1] == (1, False)
+        assert any("00000001.png" in w and "not a regular file" in w for w in warnings)
