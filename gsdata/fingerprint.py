@@ -69,7 +69,7 @@ class Fingerprinter:
             return self.file(path, st)
         h = hashlib.sha256(b"dir\0")
         for rel, full, fst in walk_files(path):
-            h.update(rel.encode() + b"\0" + self.file(full, fst).encode() + b"\n")
+            h.update(os.fsencode(rel) + b"\0" + self.file(full, fst).encode() + b"\n")
         return "d" + h.hexdigest()[1:]
 
 

@@ -6,12 +6,15 @@ the same tree for people. Identifiers (subject, sequence, camera serial) must be
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 from gsdata.errors import GsdataError
+
+log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
@@ -276,8 +279,14 @@ class Layout:
 
 
 def _child_dirs(path: Path) -> list[str]:
+    """Sub-folders whose names are valid ids; any other folder (a stray name that is not an
+    id, e.g. not UTF-8) is skipped with a warning rather than failing every command."""
     try:
         with os.scandir(path) as it:
-            return sorted(e.name for e in it if e.is_dir() and not e.name.startswith("."))
+            names = sorted(e.name for e in it if e.is_dir() and not e.name.startswith("."))
     except FileNotFoundError:
         return []
+    stray = [n for n in names if not _ID.match(n)]
+    if stray:
+        log.warning("%s: skipping folder(s) %s: not valid ids", path, ", ".join(map(ascii, stray)))
+    return [n for n in names if _ID.match(n)]

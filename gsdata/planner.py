@@ -92,7 +92,7 @@ class Pending:
 
 def item_key(step: Step, phash: str, input_fps: dict[str, str]) -> str:
     parts = [step.name, step.version, phash, *(f"{rel}={fp}" for rel, fp in sorted(input_fps.items()))]
-    return hashlib.sha256("\0".join(parts).encode()).hexdigest()
+    return hashlib.sha256("\0".join(parts).encode("utf-8", "surrogateescape")).hexdigest()
 
 
 def stats_signature(paths: list[str]) -> str:
@@ -108,7 +108,7 @@ def stats_signature(paths: list[str]) -> str:
         # a file inline (the common case, 1e5 times in a no-op run); a directory walked
         parts.append(stat_text(path) if S_ISDIR(st.st_mode) else f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}")
     text = "\0".join(parts)
-    return text if len(text) <= 200 else hashlib.sha1(text.encode()).hexdigest()
+    return text if len(text) <= 200 else hashlib.sha1(text.encode("utf-8", "surrogateescape")).hexdigest()
 
 
 def _param_changes(old: dict, new: dict, prefix: str = "") -> list[str]:

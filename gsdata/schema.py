@@ -111,9 +111,11 @@ def validate(doc: Any, path: str | Path, expect: str | None = None) -> None:
 def read(path: Path, kind: str) -> dict[str, Any]:
     """Load a metadata file and validate it against its schema, which must be of `kind`."""
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise SchemaError(str(path), [("", f"missing {kind} file")]) from exc
+    except UnicodeDecodeError as exc:
+        raise SchemaError(str(path), [("", f"not UTF-8 text: byte {exc.object[exc.start]:#04x} at offset {exc.start}")]) from exc
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -9,6 +9,7 @@ Only the process holding the root lock writes; any process may read.
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import time
 from dataclasses import dataclass, field
@@ -162,7 +163,7 @@ class State:
 
     # -- fingerprint cache -------------------------------------------------------------------
     def known_files(self) -> dict[str, tuple[Stat, str]]:
-        return {path: ((size, mtime, ino), sha) for path, size, mtime, ino, sha in self.conn.execute(
+        return {_path_of(path): ((size, mtime, ino), sha) for path, size, mtime, ino, sha in self.conn.execute(
             "SELECT path, size, mtime_ns, ino, sha256 FROM files")}
 
     def remember_files(self, files: dict[str, tuple[Stat, str]]) -> None:
@@ -171,7 +172,7 @@ class State:
         with self.conn:
             self.conn.executemany(
                 "INSERT OR REPLACE INTO files VALUES (?,?,?,?,?)",
-                [(p, *stat, sha) for p, (stat, sha) in files.items()],
+                [(_db_path(p), *stat, sha) for p, (stat, sha) in files.items()],
             )
 
     # -- runs --------------------------------------------------------------------------------
@@ -233,6 +234,20 @@ class ItemRecord:
     def outputs(self) -> dict[str, str]:
         """Root-relative output path -> fingerprint, sorted by path."""
         return self._map(6)
+
+
+def _db_path(path: str) -> str | bytes:
+    """A path as sqlite can hold it: text, or its raw bytes (a BLOB) when the file name is not
+    UTF-8 (os.fsdecode gives such names lone surrogates, which sqlite refuses)."""
+    try:
+        path.encode("utf-8")
+    except UnicodeEncodeError:
+        return os.fsencode(path)
+    return path
+
+
+def _path_of(value: str | bytes) -> str:
+    return os.fsdecode(value) if isinstance(value, bytes) else value
 
 
 def encode_map(mapping: dict[str, str | None]) -> str:

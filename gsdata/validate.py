@@ -57,11 +57,15 @@ def validate_root(root: Path) -> tuple[list[tuple[str, str, str]], int]:
             rel = os.path.relpath(path, root).replace(os.sep, "/")
             expect = expected_kind(rel)
             try:
-                doc = json.loads(path.read_text())
+                doc = json.loads(path.read_text(encoding="utf-8"))
             except json.JSONDecodeError as exc:
                 if expect is not None:
                     checked += 1
                     found.append((rel, "", f"not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}"))
+                continue
+            except UnicodeDecodeError as exc:
+                checked += 1
+                found.append((rel, "", f"not UTF-8 text: byte {exc.object[exc.start]:#04x} at offset {exc.start}"))
                 continue
             except OSError as exc:
                 found.append((rel, "", f"unreadable: {exc.strerror}"))
