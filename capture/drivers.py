@@ -80,10 +80,18 @@ def read_regular_file(path: Path, limit: int) -> bytes:
             raise FrameReadError(f"{path}: cannot read: {exc.strerror}") from exc
 
 
-def load_frame(path: Path) -> LoadedFrame:
+def load_frame(path: Path, size: tuple[int, int] | None = None) -> LoadedFrame:
     """Decode one frame file; raises FrameReadError (truncated, corrupt, unknown kind, not a
-    regular file, larger than :data:`MAX_FRAME_BYTES`)."""
-    path = Path(path)
+    regular file, larger than :data:`MAX_FRAME_BYTES`, or not ``size`` = (width, height),
+    the size rig.json gives the camera)."""
+    frame = _decode_frame(Path(path))
+    if size is not None and (frame.linear.shape[1], frame.linear.shape[0]) != tuple(size):
+        raise FrameReadError(f"{path}: frame is {frame.linear.shape[1]}x{frame.linear.shape[0]}, "
+                             f"expected {size[0]}x{size[1]} (the camera's size in rig.json)")
+    return frame
+
+
+def _decode_frame(path: Path) -> LoadedFrame:
     suffix = path.suffix.lower()
     data = read_regular_file(path, MAX_FRAME_BYTES)
     digest = hashlib.sha256(data).hexdigest()

@@ -45,6 +45,10 @@ class Rig:
     def serials(self) -> list[str]:
         return [c.serial for c in self.cameras]
 
+    def size_of(self, serial: str) -> tuple[int, int] | None:
+        """(width, height) rig.json gives camera ``serial``, None for a serial it does not list."""
+        return next(((c.width, c.height) for c in self.cameras if c.serial == serial), None)
+
     def channel(self, role: str) -> AudioChannel | None:
         return next((c for c in self.channels if c.role == role), None)
 

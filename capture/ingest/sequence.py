@@ -79,7 +79,7 @@ def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
             try:
                 path, warning = frame_path(rec.camera_dir(take.take, serial), row.file, rec.frames_csv(take.take, serial))
                 warnings += [f"camera {serial} frame {k}: {warning}"] if warning else []
-                frame = load_frame(path)
+                frame = load_frame(path, rig.size_of(serial))
             except FrameReadError as exc:
                 valid[k] = False
                 issues.append({"frame": k, "kind": "corrupt", "detail": str(exc)})

@@ -286,11 +286,14 @@ def load_corrections(path: Path) -> Corrections:
 
 
 def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):  # noqa: ANN202
-    """(serial, position, LoadedFrame or None, path) for every frame of a capture take."""
+    """(serial, position, LoadedFrame or None, path) for every frame of a capture take; a frame
+    whose size is not the camera's in the recording's rig.json is refused (None)."""
     from capture.drivers import FrameReadError, frame_path, load_frame
     from capture.recording import read_frames_csv
+    from gsdata.rig import read_rig
 
     rec = source.layout
+    rig = read_rig(rec.rig_file)
     for serial in cameras:
         csv_path = rec.frames_csv(take, serial)
         for position, row in enumerate(read_frames_csv(csv_path)):
@@ -298,7 +301,7 @@ def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: l
             try:
                 path, warning = frame_path(rec.camera_dir(take, serial), row.file, csv_path)
                 warnings += [warning] if warning else []
-                yield serial, position, load_frame(path), path
+                yield serial, position, load_frame(path, rig.size_of(serial)), path
             except FrameReadError as exc:
                 warnings.append(str(exc))
                 yield serial, position, None, path

@@ -14,6 +14,7 @@ from capture.ingest.source import IngestSource, SourceTake
 from capture.ingest.steps import _frames
 from capture.recording import FrameRecord, RecordingLayout, write_frames_csv
 from gsdata.fingerprint import Fingerprinter
+from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig
 
 SERIAL = "cam0"
 TAKE = "S1_SA1"
@@ -28,6 +29,9 @@ def _png(path: Path, width: int = 16, height: int = 12, value: int = 128) -> Pat
 def _take(recording: Path, names: list[str]) -> IngestSource:
     rec = RecordingLayout(recording)
     rows = [FrameRecord(i, i, i * 33_000_000, 3000, name) for i, name in enumerate(names)]
+    rec.root.mkdir(parents=True, exist_ok=True)
+    write_rig(rec.rig_file, Rig(name="tiny", fps=30.0, exposure_ms=3.0, cameras=(RigCamera(SERIAL, 16, 12),),
+                                sample_rate=48000, channels=(AudioChannel(0, "speech"), AudioChannel(1, "sync"))))
     rec.camera_dir(TAKE, SERIAL).mkdir(parents=True, exist_ok=True)
     write_frames_csv(rec.frames_csv(TAKE, SERIAL), rows)
     return IngestSource("S1", recording, "0" * 64, (SourceTake(TAKE, "charuco", None, None, (SERIAL,)),), ())
@@ -102,7 +106,7 @@ def test_a_device_frame_and_an_oversized_frame_are_refused(tmp_path: Path, monke
 
     source = _take(tmp_path / "recording", ["00000000.png", "00000001.png"])
     camera = source.layout.camera_dir(TAKE, SERIAL)
-    _png(camera / "00000000.png", width=64, height=64)
+    _png(camera / "00000000.png", width=160, height=120)
     monkeypatch.setattr(capture.drivers, "MAX_FRAME_BYTES", 64)
     if Path("/dev/zero").exists():
         (camera / "00000001.png").symlink_to("/dev/zero")
@@ -112,3 +116,14 @@ def test_a_device_frame_and_an_oversized_frame_are_refused(tmp_path: Path, monke
     if Path("/dev/zero").exists():
         assert frames[1] == (1, False)
         assert any("00000001.png" in w and "not a regular file" in w for w in warnings)
+
+
+def test_a_frame_of_another_size_than_the_rig_says_is_refused(tmp_path: Path) -> None:
+    source = _take(tmp_path / "recording", ["00000000.png", "00000001.png", "00000002.png"])
+    camera = source.layout.camera_dir(TAKE, SERIAL)
+    _png(camera / "00000000.png")
+    _png(camera / "00000001.png", width=8, height=6)
+    _png(camera / "00000002.png")
+    frames, warnings = _read(source)
+    assert frames == [(0, True), (1, False), (2, True)]
+    assert any("00000001.png" in w and "8x6, expected 16x12" in w for w in warnings)
