@@ -16,6 +16,7 @@ from pathlib import Path
 from capture.recording import RecordingLayout
 from gsdata import schema
 from gsdata.errors import GsdataError
+from gsdata.layout import check_id
 from gsdata.rig import Rig
 
 
@@ -70,12 +71,15 @@ def read_source(path: Path) -> IngestSource:
 
 
 def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource]]:
-    """The rig and, per subject, what ingest will read. Errors name the file and the field."""
+    """The rig and, per subject, what ingest will read. Errors name the file and the field;
+    nothing is written, so a refused recording leaves the root as it was."""
     rec = RecordingLayout(Path(recording).absolute())
     if not rec.root.is_dir():
         raise GsdataError(f"{rec.root}: no such recording folder")
     rig = Rig.from_json(schema.read(rec.rig_file, "rig"))
+    _refuse_repeats(rec.rig_file, "camera serial", rig.serials)
     manifest = schema.read(rec.manifest, "recording-manifest")
+    _refuse_repeats(rec.manifest, "take", [t["take"] for t in manifest["takes"]])
     rig_sha = hashlib.sha256(rec.rig_file.read_bytes()).hexdigest()
     serials = set(rig.serials)
     by_subject: dict[str, list[dict]] = {}
@@ -83,6 +87,7 @@ def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource
         unknown = sorted(set(take["cameras"]) - serials)
         if unknown:
             raise GsdataError(f"{rec.manifest}: take {take['take']} has cameras {unknown} that {rec.rig_file} does not list")
+        _check_prompt_id(rec.manifest, take)
         by_subject.setdefault(take["subject"], []).append(take)
     sources = {}
     for subject, takes in by_subject.items():
@@ -95,7 +100,27 @@ def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource
                 sequence = pid if pid and counts[pid] == 1 else t["take"]
             present = tuple(s for s in rig.serials if s in t["cameras"] and t["cameras"][s]["frames"] > 0)
             entries.append(SourceTake(t["take"], t["kind"], sequence, t.get("prompt_id"), present))
+        _refuse_repeats(rec.manifest, f"subject {subject}: sequence", [e.sequence for e in entries if e.sequence],
+                        hint="a take named like another take's prompt_id")
         seen = {s for e in entries for s in e.cameras}
         missing = tuple(s for s in rig.serials if s not in seen)
         sources[subject] = IngestSource(subject, rec.root, rig_sha, tuple(entries), missing)
     return rig, sources
+
+
+def _refuse_repeats(path: Path, what: str, values: list[str], hint: str = "") -> None:
+    repeated = sorted(v for v, n in Counter(values).items() if n > 1)
+    if repeated:
+        raise GsdataError(f"{path}: {what} {', '.join(repeated)} is listed twice"
+                          + (f" ({hint})" if hint else "") + "; each must be unique")
+
+
+def _check_prompt_id(manifest: Path, take: dict) -> None:
+    """A sequence take's prompt_id names its dataset sequence, so it must be a valid id."""
+    pid = take.get("prompt_id")
+    if take["kind"] != "sequence" or pid is None:
+        return
+    try:
+        check_id("sequence", pid)
+    except GsdataError as exc:
+        raise GsdataError(f"{manifest}: take {take['take']}: prompt_id {pid!r} cannot be a sequence id ({exc})") from exc

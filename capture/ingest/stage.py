@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import tempfile
 from pathlib import Path
 from typing import Callable
 
 from capture.ingest.config import IngestConfig
+from capture.ingest.source import IngestSource
 from capture.ingest.steps import STEPS
 from gsdata import console, schema
 from gsdata.errors import GsdataError
@@ -40,6 +43,7 @@ def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout
         for subject, source in sorted(sources.items()):
             if wanted and subject not in wanted:
                 continue
+            _drop_orphans(layout, source)
             present = [c for c in rig.cameras if c.serial not in source.missing_cameras]
             subject_rig = Rig(rig.name, rig.fps, rig.exposure_ms, tuple(present), rig.sample_rate, rig.channels)
             _write_if_changed(layout.ingest_source(subject), "ingest-source", source.to_json())
@@ -48,6 +52,29 @@ def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout
                 console.say(f"warning: subject {subject}: camera {serial} is in {args.recording}/rig.json "
                             f"but recorded nothing; it is left out of the dataset")
     return write_sources
+
+
+def _drop_orphans(layout: Layout, source: IngestSource) -> None:
+    """Move out the sequence folders the previous ingest of this subject made (its source.json
+    lists them) that this recording no longer produces, so later steps stop planning them.
+    They go to .gsdata/trash, which the next run empties; other folders are left alone."""
+    from capture.ingest.source import read_source
+
+    path = layout.ingest_source(source.subject)
+    try:
+        old = read_source(path) if path.exists() else None
+    except GsdataError:
+        return
+    keep = {t.sequence for t in source.takes if t.sequence}
+    for take in old.takes if old else ():
+        if not take.sequence or take.sequence in keep or not layout.sequence_dir(source.subject, take.sequence).exists():
+            continue
+        folder = layout.sequence_dir(source.subject, take.sequence)
+        trash = layout.state_dir / "trash"
+        trash.mkdir(parents=True, exist_ok=True)
+        os.replace(folder, Path(tempfile.mkdtemp(prefix=f"{source.subject}.{take.sequence}.", dir=trash)) / take.sequence)
+        console.say(f"warning: subject {source.subject}: sequence {take.sequence} (take {take.take}) is no longer "
+                    f"in {source.recording}; its folder {layout.relative(folder)} was removed")
 
 
 def _write_if_changed(path: Path, kind: str, body: dict) -> None:
