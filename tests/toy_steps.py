@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,8 @@ class FramesConfig:
     """Pause half-way through writing (lets tests kill a run mid-step)."""
     fail_camera: str = runtime_field("")
     """Camera serial whose items raise (failure injection)."""
+    crash_camera: str = runtime_field("")
+    """Camera serial whose items kill their own process (a crashed pool worker)."""
 
 
 class ToyFrames(Step):
@@ -41,6 +44,8 @@ class ToyFrames(Step):
         item, p = ctx.item, ctx.params
         if item.camera == p.fail_camera:
             raise ValueError(f"injected failure on camera {item.camera}")
+        if item.camera == p.crash_camera:
+            os.kill(os.getpid(), signal.SIGKILL)
         (src,) = self.inputs(ctx.layout, item, p)
         started = time.time()
         value = int(src.read_text()) * p.gain

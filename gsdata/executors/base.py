@@ -139,9 +139,17 @@ class _PoolHandle:
         self.chunk = chunk
         self.future: Future | None = None
         self.cancelled = False
+        self.alone = False
+        """Runs with no other chunk beside it (a retry after a dead worker broke the pool)."""
 
     def done(self) -> bool:
         return self.future is not None and self.future.done()
+
+    def broke(self) -> bool:
+        """The chunk ended because a worker of the pool died (this chunk's or another's)."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        return self.done() and not self.future.cancelled() and isinstance(self.future.exception(), BrokenProcessPool)
 
     def cancel(self) -> bool:
         """Drop the chunk if it has not started (after a failure without --keep-going)."""
@@ -151,9 +159,16 @@ class _PoolHandle:
         return self.future.cancel()
 
     def result(self) -> list[ItemResult]:
+        from concurrent.futures.process import BrokenProcessPool
+
         if self.future is None:
             raise RuntimeError(f"chunk of {self.chunk.step_name} was never started")
-        return self.future.result()
+        try:
+            return self.future.result()
+        except BrokenProcessPool as exc:
+            # As a dead Slurm task: its items fail, the run goes on (--keep-going) on a new pool.
+            error = f"worker process died (killed, out of memory or crashed) while running this chunk: {exc}"
+            return [ItemResult(i.label, False, "", 0.0, error) for i in self.chunk.items]
 
 
 class PoolExecutor(Executor):
@@ -161,7 +176,9 @@ class PoolExecutor(Executor):
 
     Chunks wait here, not in the pool, until a worker is free, and are started when the scheduler waits:
     the chunks started together and those still running share the cores, so every item knows its share
-    when it starts (a lone item gets them all).
+    when it starts (a lone item gets them all). A worker that dies (SIGKILL, out of memory, a crash in
+    native code) breaks the whole pool: the pool is rebuilt and the chunks that were running are rerun
+    one at a time, so only the chunk that kills its worker when alone fails.
     """
 
     name = "local"
@@ -172,8 +189,10 @@ class PoolExecutor(Executor):
 
         self.jobs = max(1, jobs)
         self.cores = cores or available_cores()
-        self.pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_die_with_parent, initargs=(os.getpid(),))
+        self._new_pool = lambda: ProcessPoolExecutor(
+            max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
+            initializer=_die_with_parent, initargs=(os.getpid(),))
+        self.pool = self._new_pool()
         self.queue: deque[_PoolHandle] = deque()
         self.running: list[_PoolHandle] = []
 
@@ -183,27 +202,50 @@ class PoolExecutor(Executor):
         return handles
 
     def _start(self) -> None:
-        """Start queued chunks on the free workers, each with its share of the cores."""
-        self.running = [h for h in self.running if not h.future.done()]  # type: ignore[union-attr]
+        """Start queued chunks on the free workers, each with its share of the cores; a chunk to
+        rerun alone waits until nothing else runs, and nothing starts beside it."""
+        self.running = [h for h in self.running if h.future is not None and not h.future.done()]
+        if any(h.alone for h in self.running):
+            return
         batch: list[_PoolHandle] = []
         while self.queue and len(self.running) + len(batch) < self.jobs:
-            handle = self.queue.popleft()
+            handle = self.queue[0]
+            if handle.alone and (self.running or batch):
+                break
+            self.queue.popleft()
             if not handle.cancelled:
                 batch.append(handle)
+            if handle.alone:
+                break
         if not batch:
             return
         share = max(1, self.cores // (len(self.running) + len(batch)))
         for handle in batch:
-            handle.future = self.pool.submit(execute_chunk, replace(handle.chunk, cores=share))
+            handle.future = self._submit(replace(handle.chunk, cores=share))
             self.running.append(handle)
+
+    def _submit(self, chunk: WorkChunk) -> Future:
+        """Submit to the pool, replacing it first when a dead worker broke it."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return self.pool.submit(execute_chunk, chunk)
+        except BrokenProcessPool:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = self._new_pool()
+            return self.pool.submit(execute_chunk, chunk)
 
     def wait_any(self, handles: list[Handle], timeout: float) -> list[Handle]:
         self._start()
         futures = [h.future for h in handles if isinstance(h, _PoolHandle) and h.future is not None]
         if futures:
             wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
-        done = [h for h in handles if h.done()]
-        if done:
+        finished = [h for h in handles if h.done()]
+        done = [h for h in finished if h.alone or not h.broke()]
+        for handle in reversed([h for h in finished if h not in done]):
+            handle.future, handle.alone = None, True
+            self.queue.appendleft(handle)
+        if finished:
             self._start()
         return done
 

@@ -161,6 +161,20 @@ def test_keep_going_runs_independent_items_and_skips_dependents(toy_root, capsys
     assert read_outputs(toy_root)["derived/toy-sum/S1/sum.txt"] == b"24"
 
 
+def test_a_crashed_pool_worker_fails_its_items_and_the_run_goes_on(toy_root, capsys):
+    assert main(["run", "toy-sum", "--root", str(toy_root.root), "-j", "2", "-q", "--keep-going",
+                 "--set", "toy-frames.crash_camera=cam1"]) == 1
+    rc, out, err = run_cli("status", "toy-sum", "--root", str(toy_root.root), "--json", "--failed")
+    failed = json.loads(out)["failed"]
+    assert failed and all(f["step"] == "toy-frames" and "worker process died" in f["error"] for f in failed)
+    # the chunks that ran beside a crash are rerun alone on a rebuilt pool: only the crashing ones fail
+    assert sorted(f["item"] for f in failed) == [f"{s}/{q}/cam1" for s in ("S1", "S2") for q in ("SEQ1", "SEQ2")]
+    done = sorted(p for p in read_outputs(toy_root) if p.endswith("value.txt"))
+    assert len(done) == 4 and all("/cam0/" in p for p in done)
+    assert main(["run", "toy-sum", "--root", str(toy_root.root), "-j", "2", "-q"]) == 0
+    assert read_outputs(toy_root)["derived/toy-sum/S1/sum.txt"] == b"24"
+
+
 def test_missing_input_fails_that_item_only(toy_root, capsys):
     toy_root.image("S2", "SEQ2", "cam0", 0).unlink()
     assert main(["run", "toy-sum", "--root", str(toy_root.root), "-j", "1", "-q", "--keep-going"]) == 1
