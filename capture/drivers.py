@@ -100,7 +100,11 @@ def _decode_frame(path: Path) -> LoadedFrame:
             raw = read_raw_bytes(data, path)
         except RawFormatError as exc:
             raise FrameReadError(str(exc)) from exc
-        return LoadedFrame(demosaic(raw.bayer, raw.pattern, raw.black_level, raw.white_level), digest)
+        try:
+            linear = demosaic(raw.bayer, raw.pattern, raw.black_level, raw.white_level)
+        except (ValueError, cv2.error) as exc:
+            raise FrameReadError(f"{path}: cannot demosaic: {exc}") from exc
+        return LoadedFrame(linear, digest)
     if suffix in IMAGE_SUFFIXES:
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
         if image is None or image.ndim != 3:

@@ -47,10 +47,28 @@ def read_raw_bytes(data: bytes, path: Path) -> RawFrame:
     """Decode the bytes of a raw frame file (`path` gives the kind and names it in errors)."""
     suffix = Path(path).suffix.lower()
     if suffix == ".dng":
-        return _read_dng(data, path)
+        return _checked(_read_dng(data, path), path)
     if suffix == ".raw":
-        return _read_gsraw(data, path)
+        return _checked(_read_gsraw(data, path), path)
     raise RawFormatError(f"{path}: unknown raw frame suffix {Path(path).suffix!r}, expected .dng or .raw")
+
+
+BAYER_PATTERNS = ("RGGB", "BGGR", "GRBG", "GBRG")
+
+
+def _checked(frame: RawFrame, path: Path) -> RawFrame:
+    """``frame`` if its header values can be demosaiced, else RawFormatError naming ``path``."""
+    height, width = frame.bayer.shape if frame.bayer.ndim == 2 else (0, 0)
+    if width < 2 or height < 2:
+        raise RawFormatError(f"{path}: image size {width}x{height}; a Bayer frame needs at least 2x2 photosites")
+    if frame.pattern not in BAYER_PATTERNS:
+        raise RawFormatError(f"{path}: Bayer pattern {frame.pattern!r}; expected one of {', '.join(BAYER_PATTERNS)}")
+    if not 1 <= frame.bit_depth <= 16:
+        raise RawFormatError(f"{path}: bit depth {frame.bit_depth}; expected 1 to 16")
+    if not frame.black_level < frame.white_level <= 65535:
+        raise RawFormatError(f"{path}: white level {frame.white_level} must be above the black level "
+                             f"{frame.black_level} and at most 65535")
+    return frame
 
 
 _TIFF_TYPES = {1: 1, 3: 2, 4: 4, 16: 8}

@@ -127,3 +127,41 @@ def test_a_frame_of_another_size_than_the_rig_says_is_refused(tmp_path: Path) ->
     frames, warnings = _read(source)
     assert frames == [(0, True), (1, False), (2, True)]
     assert any("00000001.png" in w and "8x6, expected 16x12" in w for w in warnings)
+
+
+def _gsraw(path: Path, width: int = 16, height: int = 12, pattern: bytes = bytes([0, 1, 1, 2]),
+           black: int = 64, white: int = 4095, depth: int = 12) -> Path:
+    from capture.raw import GSRAW_HEADER, GSRAW_MAGIC
+
+    header = GSRAW_HEADER.pack(GSRAW_MAGIC, width, height, depth, int.from_bytes(pattern, "little"), black, white)
+    pixels = np.full((height, width), 1000, "<u2").tobytes()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(header + pixels)
+    return path
+
+
+@pytest.mark.parametrize("header, expected", [
+    ({"black": 4095, "white": 4095}, "white level 4095 must be above the black level 4095"),
+    ({"width": 0, "height": 0}, "0x0"),
+    ({"pattern": bytes([0, 0, 0, 0])}, "RRRR"),
+    ({"width": 1, "height": 12}, "1x12"),
+    ({"depth": 0}, "bit depth 0"),
+])
+def test_bad_gsraw_header_values_are_frame_read_errors_naming_the_file(tmp_path: Path, header, expected) -> None:
+    from capture.drivers import FrameReadError, load_frame
+
+    path = _gsraw(tmp_path / "00000001.raw", **header)
+    with pytest.raises(FrameReadError, match=str(path)) as info:
+        load_frame(path)
+    assert expected in str(info.value)
+
+
+def test_one_bad_raw_frame_is_flagged_and_the_others_load(tmp_path: Path) -> None:
+    source = _take(tmp_path / "recording", ["00000000.raw", "00000001.raw", "00000002.raw"])
+    camera = source.layout.camera_dir(TAKE, SERIAL)
+    _gsraw(camera / "00000000.raw")
+    _gsraw(camera / "00000001.raw", black=4095, white=4095)
+    _gsraw(camera / "00000002.raw")
+    frames, warnings = _read(source)
+    assert frames == [(0, True), (1, False), (2, True)]
+    assert any("00000001.raw" in w for w in warnings)
