@@ -53,6 +53,15 @@ def write_wav(path: Path, channels: np.ndarray, sample_rate: int, bits: int = 24
         handle.writeframes(frames)
 
 
+def wav_header(path: Path) -> tuple[int, int]:
+    """(channels, sample rate) of a PCM WAV file, reading only its header."""
+    try:
+        with wave.open(str(path), "rb") as handle:
+            return handle.getnchannels(), handle.getframerate()
+    except (wave.Error, EOFError) as error:
+        raise WavFormatError(f"{path}: not a readable PCM WAV file: {error}") from error
+
+
 def read_wav(path: Path) -> WavAudio:
     """Read a 16- or 24-bit PCM WAV file into channels (C,N) float32."""
     path = Path(path)

@@ -88,6 +88,8 @@ def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource
         if unknown:
             raise GsdataError(f"{rec.manifest}: take {take['take']} has cameras {unknown} that {rec.rig_file} does not list")
         _check_prompt_id(rec.manifest, take)
+        if take["kind"] == "sequence":
+            _check_audio(rec, rig, take["take"])
         by_subject.setdefault(take["subject"], []).append(take)
     sources = {}
     for subject, takes in by_subject.items():
@@ -113,6 +115,24 @@ def _refuse_repeats(path: Path, what: str, values: list[str], hint: str = "") ->
     if repeated:
         raise GsdataError(f"{path}: {what} {', '.join(repeated)} is listed twice"
                           + (f" ({hint})" if hint else "") + "; each must be unique")
+
+
+def _check_audio(rec: RecordingLayout, rig: Rig, take: str) -> None:
+    """A sequence take's audio must have every channel rig.json names, at rig.json's rate.
+    An absent or unreadable file is left to the ingest step, which fails that take alone."""
+    from capture.wav import WavFormatError, wav_header
+
+    path = rec.audio(take)
+    try:
+        n_channels, rate = wav_header(path)
+    except (OSError, WavFormatError):
+        return
+    for channel in rig.channels:
+        if channel.index >= n_channels:
+            raise GsdataError(f"{path}: has {n_channels} channel(s); {rec.rig_file} puts the {channel.role!r} "
+                              f"role on channel {channel.index} (0-based)")
+    if rate != rig.sample_rate:
+        raise GsdataError(f"{path}: sampled at {rate} Hz; {rec.rig_file} says the rig records at {rig.sample_rate} Hz")
 
 
 def _check_prompt_id(manifest: Path, take: dict) -> None:

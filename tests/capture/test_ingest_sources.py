@@ -6,11 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from capture.ingest.config import IngestConfig
 from capture.ingest.source import sources_from_recording
 from capture.ingest.stage import _prepare
+from capture.wav import write_wav
 from gsdata import schema
 from gsdata.errors import GsdataError
 from gsdata.layout import Layout
@@ -25,11 +27,15 @@ def _take(name: str, prompt_id: str | None) -> dict:
             "audio": f"takes/{name}/audio.wav"}
 
 
-def _recording(path: Path, takes: list[dict], cameras=SERIALS) -> Path:
+def _recording(path: Path, takes: list[dict], cameras=SERIALS, sync_channel: int = 1, wav_rate: int = 48000) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     write_rig(path / "rig.json", Rig(name="tiny", fps=30.0, exposure_ms=3.0,
                                      cameras=tuple(RigCamera(s, 16, 12) for s in cameras), sample_rate=48000,
-                                     channels=(AudioChannel(0, "speech"), AudioChannel(1, "sync"))))
+                                     channels=(AudioChannel(0, "speech"), AudioChannel(sync_channel, "sync"))))
+    for take in takes:
+        audio = path / "takes" / take["take"] / "audio.wav"
+        audio.parent.mkdir(parents=True, exist_ok=True)
+        write_wav(audio, np.zeros((2, 480), np.float32), wav_rate)
     schema.write(path / "manifest.json", "recording-manifest",
                  {"recording": "tiny", "created": "2026-01-01T00:00:00+00:00", "rig": "rig.json", "takes": takes})
     return path
@@ -86,3 +92,19 @@ def test_reingest_removes_the_sequences_it_no_longer_produces(tmp_path, capsys) 
     _prepare(argparse.Namespace(root=root, recording=recording, subject=None), IngestConfig())(layout)
     assert layout.sequences("S1") == ["MINE", "SA1"]
     assert "SA2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("change, expected", [
+    ({"sync_channel": 5}, r"audio\.wav: has 2 channel\(s\); .*rig\.json .*sync.* channel 5"),
+    ({"wav_rate": 16000}, r"audio\.wav: sampled at 16000 Hz; .*rig\.json .*48000"),
+])
+def test_audio_that_disagrees_with_rig_json_is_refused_before_a_good_root_changes(tmp_path, change, expected) -> None:
+    root = tmp_path / "data"
+    recording = _recording(tmp_path / "rec", [_take("S1_t1", "SA1")])
+    _prepare(argparse.Namespace(root=root, recording=recording, subject=None), IngestConfig())(Layout(root))
+    layout = Layout(root)
+    before = {p: p.read_bytes() for p in (layout.rig_file("S1"), layout.ingest_source("S1"))}
+    _recording(recording, [_take("S1_t1", "SA1")], **change)
+    with pytest.raises(GsdataError, match=expected):
+        _prepare(argparse.Namespace(root=root, recording=recording, subject=None), IngestConfig())
+    assert {p: p.read_bytes() for p in before} == before
