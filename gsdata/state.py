@@ -57,6 +57,57 @@ CREATE TABLE IF NOT EXISTS runs (
 """
 
 
+def state_error(path: Path, exc: sqlite3.Error) -> GsdataError:
+    """A sqlite failure as an error for people, naming the state file and what to do."""
+    text = str(exc)
+    if "malformed" in text or "not a database" in text:
+        return GsdataError(f"{path}: the cache state is damaged ({text}); move it away and run again "
+                           f"(published outputs are kept; every item then runs once more)")
+    if "disk is full" in text or "disk I/O error" in text:
+        return GsdataError(f"{path}: the disk is full or failing ({text}); free space and run again "
+                           f"(outputs published so far are kept)")
+    return GsdataError(f"{path}: cache state error: {text}")
+
+
+class _Connection(sqlite3.Connection):
+    """A sqlite connection whose failures are GsdataErrors naming the database file."""
+
+    db_path = Path()
+
+    def execute(self, *args):  # noqa: ANN002, ANN201
+        try:
+            return super().execute(*args)
+        except sqlite3.Error as exc:
+            raise state_error(self.db_path, exc) from exc
+
+    def executemany(self, *args):  # noqa: ANN002, ANN201
+        try:
+            return super().executemany(*args)
+        except sqlite3.Error as exc:
+            raise state_error(self.db_path, exc) from exc
+
+    def executescript(self, *args):  # noqa: ANN002, ANN201
+        try:
+            return super().executescript(*args)
+        except sqlite3.Error as exc:
+            raise state_error(self.db_path, exc) from exc
+
+    def __exit__(self, *exc: object):  # noqa: ANN204
+        try:
+            return super().__exit__(*exc)
+        except sqlite3.Error as error:
+            raise state_error(self.db_path, error) from error
+
+
+def _connect(path: Path, target: str, **kwargs: object) -> _Connection:
+    try:
+        conn = sqlite3.connect(target, factory=_Connection, **kwargs)
+    except sqlite3.Error as exc:
+        raise state_error(path, exc) from exc
+    conn.db_path = path
+    return conn
+
+
 @dataclass(frozen=True)
 class RecordRow:
     """A record to write: 'ok' with the published outputs' fingerprints, or 'failed' with the error."""
@@ -88,10 +139,10 @@ class State:
                 self.conn = sqlite3.connect(":memory:")
                 self.conn.executescript(_SCHEMA)
                 return
-            self.conn = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, timeout=30)
+            self.conn = _connect(self.path, f"file:{self.path}?mode=ro", uri=True, timeout=30)
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.conn = sqlite3.connect(self.path, timeout=30)
+            self.conn = _connect(self.path, str(self.path), timeout=30)
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute("PRAGMA synchronous=FULL")
             version = self.conn.execute("PRAGMA user_version").fetchone()[0]
