@@ -24,6 +24,7 @@ KINDS = (
     "ingest-source",
     "ingest-manifest",
     "cameras",
+    "color-calibration",
     "sequence-meta",
     "alignment",
     "tracking-manifest",

@@ -28,6 +28,8 @@ def expected_kind(rel: str) -> str | None:
                 "source.json": "ingest-source"}.get(name)
     if parts[2:] == ["calibration", "cameras.json"]:
         return "cameras"
+    if parts[2:] == ["calibration", "color_calibration.json"]:
+        return "color-calibration"
     if len(parts) == 5 and parts[2] == "sequences":
         return {"meta.json": "sequence-meta", "alignment.json": "alignment",
                 "manifest.json": "ingest-manifest"}.get(name)

@@ -148,8 +148,7 @@ class IngestColour(Step):
         if calibration is not None:
             warnings += [f"camera {f.serial}: colour chart not usable: {f.reason}" for f in calibration.failures]
         ctx.out(layout.capture_dir(subject, "colorchart")).mkdir(parents=True, exist_ok=True)
-        data = (json.dumps(doc, indent=2) + "\n").encode()
-        write(ctx, layout.colour_calibration_file(subject), data)
+        schema.write(ctx.out(layout.colour_calibration_file(subject)), "color-calibration", doc, fsync=False)
         metrics: dict[str, float | int | None] = {"cameras_corrected": len(doc.get("cameras", {}))}
         if calibration is not None:
             metrics["delta_e_between_before"] = calibration.delta_e_between_before
@@ -282,7 +281,13 @@ class Corrections:
 
 
 def load_corrections(path: Path) -> Corrections:
-    return Corrections(json.loads(Path(path).read_text()))
+    """color_calibration.json, checked against its schema (a file from before the schema existed,
+    without a "schema" field, is checked as the current version)."""
+    doc = json.loads(Path(path).read_text())
+    if isinstance(doc, dict) and "schema" not in doc:
+        schema.validate({"schema": str(schema.current("color-calibration")), **doc}, path)
+        return Corrections(doc)
+    return Corrections(schema.read(path, "color-calibration"))
 
 
 def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):  # noqa: ANN202

@@ -75,3 +75,31 @@ def test_validate_passes_a_clean_root(toy_root):
     rc, out, err = run_cli("validate", str(toy_root.root))
     assert rc == 0, err
     assert "0 violation(s)" in err
+
+
+def _colour_doc() -> dict:
+    return {"model": "affine3x3", "convention": "corrected = clip(rgb_linear @ matrix.T + offset, 0, 1)",
+            "reference_linear_rgb": [[0.2, 0.1, 0.05]] * 24,
+            "cameras": {"cam0": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "offset": [0, 0, 0],
+                                 "model": "affine3x3", "rms": 0.01, "confidence": 0.9,
+                                 "delta_e_before_mean": 5.0, "delta_e_after_mean": 1.0,
+                                 "delta_e_before": [5.0] * 24, "delta_e_after": [1.0] * 24}},
+            "failures": {"cam1": "chart not found"},
+            "delta_e_between_cameras": {"before": 4.0, "after": 1.0}}
+
+
+def test_colour_calibration_has_a_schema_that_validate_checks(toy_root, tmp_path):
+    from capture.ingest.steps import load_corrections
+
+    path = toy_root.colour_calibration_file("S1")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    schema.write(path, "color-calibration", _colour_doc())
+    assert load_corrections(path).cameras["cam0"][0].shape == (3, 3)
+    assert schema.write(tmp_path / "none.json", "color-calibration", {"model": "none", "cameras": {}})
+    bad = _colour_doc()
+    bad["cameras"]["cam0"]["matrix"] = [[1, 0], [0, 1]]
+    path.write_text(json.dumps({"schema": "gsdata/color-calibration@1", **bad}))
+    found, _ = validate_root(toy_root.root)
+    assert any(f == "subjects/S1/calibration/color_calibration.json" and "matrix" in fld for f, fld, _ in found)
+    with pytest.raises(SchemaError, match="color_calibration.json"):
+        load_corrections(path)
