@@ -75,9 +75,51 @@ def validate_root(root: Path) -> tuple[list[tuple[str, str, str]], int]:
             if expect is None and not (isinstance(doc, dict) and "schema" in doc):
                 continue
             checked += 1
-            for field, message in violations(doc, rel, expect):
-                found.append((rel, field, message))
+            problems = violations(doc, rel, expect)
+            if not problems and expect is not None:
+                problems = disk_violations(root, rel, expect, doc)
+            found += [(rel, field, message) for field, message in problems]
     return found, checked
+
+
+def disk_violations(root: Path, rel: str, kind: str, doc: dict) -> list[tuple[str, str]]:
+    """What a valid manifest or sequence meta.json says about the files beside it that the disk
+    contradicts: a listed file missing or of another size, valid frames without their image."""
+    if kind == "ingest-manifest":
+        return _manifest_on_disk(root, doc)
+    if kind == "sequence-meta":
+        return _frames_on_disk(root / Path(rel).parent, doc)
+    return []
+
+
+def _manifest_on_disk(root: Path, doc: dict) -> list[tuple[str, str]]:
+    found = []
+    for i, entry in enumerate(doc["files"]):
+        try:
+            size = (root / entry["path"]).stat().st_size
+        except OSError:
+            found.append((f"files.{i}", f"{entry['path']} is listed but missing"))
+            continue
+        if size != entry["size"]:
+            found.append((f"files.{i}", f"{entry['path']} has {size} bytes on disk, the manifest says {entry['size']}"))
+    return found
+
+
+def _frames_on_disk(sequence_dir: Path, doc: dict) -> list[tuple[str, str]]:
+    found = []
+    for serial, frames in doc.get("frames", {}).items():
+        valid = frames["valid"]
+        if len(valid) != doc["n_frames"]:
+            found.append((f"frames.{serial}.valid", f"{len(valid)} entries for n_frames {doc['n_frames']}"))
+        folder = sequence_dir / "images" / serial
+        names = os.listdir(folder) if folder.is_dir() else []
+        present = {int(n.split(".")[0]) for n in names if n.split(".")[0].isdigit()}
+        claimed = {k for k, ok in enumerate(valid) if ok}
+        if present != claimed:
+            found.append((f"frames.{serial}.valid", f"camera {serial}: {len(claimed)} valid frame(s) but "
+                          f"{len(present & claimed)} image(s) of them in images/{serial}"
+                          + (f", and {len(present - claimed)} image(s) of frames marked invalid" if present - claimed else "")))
+    return found
 
 
 def print_violations(found: list[tuple[str, str, str]], checked: int, as_json: bool) -> None:

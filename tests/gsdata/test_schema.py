@@ -103,3 +103,25 @@ def test_colour_calibration_has_a_schema_that_validate_checks(toy_root, tmp_path
     assert any(f == "subjects/S1/calibration/color_calibration.json" and "matrix" in fld for f, fld, _ in found)
     with pytest.raises(SchemaError, match="color_calibration.json"):
         load_corrections(path)
+
+
+def test_validate_compares_manifest_sizes_and_frame_counts_with_the_disk(toy_root):
+    layout = toy_root
+    image = layout.image("S1", "SEQ1", "cam0", 0)
+    entry = {"sha256": "0" * 64, "source": "takes/t/cam0/0.dng"}
+    files = [{"path": layout.relative(image), "size": image.stat().st_size, **entry},
+             {"path": layout.relative(layout.image("S1", "SEQ1", "cam1", 0)), "size": 999, **entry},
+             {"path": layout.relative(layout.image("S1", "SEQ1", "cam0", 7)), "size": 1, **entry}]
+    schema.write(layout.sequence_manifest("S1", "SEQ1"), "ingest-manifest",
+                 {"subject": "S1", "sequence": "SEQ1", "recording": "/rec", "files": files})
+    schema.write(layout.sequence_meta("S1", "SEQ1"), "sequence-meta",
+                 {"subject": "S1", "sequence": "SEQ1", "fps": 30.0, "n_frames": 2, "cameras": ["cam0", "cam1"],
+                  "frames": {"cam0": {"valid": [True, True]}, "cam1": {"valid": [True, False]}}})
+    found, _ = validate_root(layout.root)
+    messages = {(f, m) for f, _, m in found}
+    manifest, meta = "subjects/S1/sequences/SEQ1/manifest.json", "subjects/S1/sequences/SEQ1/meta.json"
+    assert any(f == manifest and "cam1/00000.jpg" in m and "999" in m for f, m in messages)
+    assert any(f == manifest and "cam0/00007.jpg" in m and "missing" in m for f, m in messages)
+    assert any(f == meta and "cam0" in m and "2 valid frame(s)" in m and "1 image" in m for f, m in messages)
+    assert not any("cam0/00000.jpg" in m for f, m in messages)
+    assert not any(f == meta and "cam1" in m for f, m in messages)
