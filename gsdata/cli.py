@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -189,15 +190,25 @@ def _sets(sets: list[str]) -> dict[str, dict[str, str]]:
     return out
 
 
+def _step_sets(graph: StepGraph, step: Step, cli: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The --set changes for ``step``: those naming it, after those naming its stage (as a config
+    file's [stage] section reaches every step of the stage) whose field its config has."""
+    owner = graph.owner[step.name]
+    fields = {f.name for f in dataclasses.fields(step.config)} if dataclasses.is_dataclass(step.config) else set()
+    staged = {k: v for k, v in cli.get(owner, {}).items() if k.split(".")[0] in fields} if owner != step.name else {}
+    return {**staged, **cli.get(step.name, {})}
+
+
 def run_options(args: argparse.Namespace, graph: StepGraph, steps: list[Step],
                  sources: list[tuple[str, dict[str, Any]]], cli: dict[str, dict[str, Any]], target: str,
                  plugins: tuple[str, ...]):
     from gsdata.scheduler import RunOptions
 
+    stages = set(graph.owner.values())
     for name in cli:
-        if name not in graph.steps:
+        if name not in graph.steps and name not in stages:
             raise ConfigError(f"--set: unknown step {name!r}; known: {', '.join(sorted(graph.steps))}")
-    params = {s.name: resolve(s.config, sources, [graph.owner[s.name], s.name], cli.get(s.name, {}))
+    params = {s.name: resolve(s.config, sources, [graph.owner[s.name], s.name], _step_sets(graph, s, cli))
               for s in steps}
     executor_config = resolve(ExecutorConfig, sources, "executor", {})
     if args.jobs < 1:

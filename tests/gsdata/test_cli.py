@@ -44,6 +44,7 @@ def test_run_all_on_an_empty_root_runs_what_needs_no_recording(tmp_path, monkeyp
     """Every DAG stage is built now: `run all` names no missing stage, and on a root without subjects only
     the subject-free step (the head model tracking fits) has work."""
     monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
+    from gsdata.cli import main
     from gsdata.dataset import init_root
 
     init_root(tmp_path / "root")
@@ -54,6 +55,7 @@ def test_run_all_on_an_empty_root_runs_what_needs_no_recording(tmp_path, monkeyp
 
 
 def test_eval_prints_json_of_the_stages_it_could_evaluate(tmp_path, monkeypatch):
+    from gsdata.cli import main
     from gsdata.dataset import init_root
 
     init_root(tmp_path / "root")
@@ -77,3 +79,16 @@ def test_bad_set_and_bad_jobs_are_config_errors(toy_root):
     assert rc == 2 and "expected an integer" in err
     rc, out, err = run_cli("run", "--root", str(toy_root.root), "-j", "0")
     assert rc == 2 and "--jobs must be at least 1" in err
+
+
+def test_set_with_a_stage_name_reaches_every_step_of_the_stage(tmp_path, capsys):
+    from gsdata.cli import main
+    from gsdata.dataset import init_root
+
+    root = init_root(tmp_path / "root").root
+    missing = tmp_path / "no-flame-here"
+    assert main(["run", "flame-model", "--root", str(root), "--dry-run", "--json",
+                 "--set", f"track.flame_dir={missing}"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    (item,) = plan["flame-model"]
+    assert any("missing input" in r and "no-flame-here" in r for r in item["reasons"])
