@@ -132,3 +132,13 @@ def test_learned_backend_runs_a_torchscript_model(tmp_path: Path) -> None:
     assert float(model.state[0]) == 2.0
     model.reset()
     assert model.state == [None] * 4
+
+
+def test_the_weights_field_and_the_readme_say_torchscript_runs_its_code() -> None:
+    from gsdata.config import config_fields
+    from tracking.matting.config import MatteConfig
+
+    doc = next(f.doc for f in config_fields(MatteConfig) if f.name == "weights")
+    assert "runs the code" in doc and "trust" in doc
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    assert "`[matte] weights = " in readme and "torch.jit.load" in readme

@@ -17,7 +17,9 @@ class MatteConfig:
         "background-difference"
     """The difference model with pymatting refinement, or a learned model (needs `weights`)."""
     weights: Path | None = None
-    """TorchScript weights of the learned backend (RobustVideoMatting or BackgroundMattingV2 exports)."""
+    """TorchScript weights of the learned backend (RobustVideoMatting or BackgroundMattingV2 exports).
+    A TorchScript file is a program: torch.jit.load runs the code it holds with this process's
+    rights, and gsdata cannot sandbox it, so give only files you trust (the projects' own releases)."""
     device: str = "cpu"
     """Torch device of the learned backend."""
     high_sigma: float = 8.0
