@@ -263,12 +263,15 @@ class Layout:
         return _child_dirs(self.sequences_dir(subject))
 
     def relative(self, path: Path | str) -> str:
-        """A path relative to the root, with '/' separators (how the state records paths)."""
+        """A path relative to the root, with '/' separators (how the state records paths); a
+        path outside the root (a recording, a FLAME folder) stays absolute, so moving the root
+        leaves what its records say about such inputs true."""
         text = os.fspath(path)
         prefix = self._prefix
         if text.startswith(prefix):
             return text[len(prefix):]
-        return os.path.relpath(text, self.root).replace(os.sep, "/")
+        rel = os.path.relpath(text, self.root).replace(os.sep, "/")
+        return os.path.abspath(text) if rel == ".." or rel.startswith("../") else rel
 
     @property
     def _prefix(self) -> str:

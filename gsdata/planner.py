@@ -137,6 +137,10 @@ class Planner:
     def rel(self, path: str) -> str:
         return self.layout.relative(path)
 
+    def full(self, recorded: str) -> str:
+        """The path a record names: root-relative, or absolute for an input outside the root."""
+        return recorded if recorded.startswith("/") else self.prefix + recorded
+
     def plan(self, step: Step, params: Any, flt: ItemFilter) -> StepPlan:
         cached_params = step.key_params(to_mapping(params, cached_only=True))
         phash = mapping_hash(cached_params)
@@ -173,20 +177,18 @@ class Planner:
         code version and params are unchanged (no-op runs over 1e5 items skip building them)."""
         if (step.static_paths and rec is not None and rec.status == "ok" and rec.code_version == step.version
                 and rec.params_hash == phash):
-            prefix = self.prefix
-            return [prefix + r for r in rec.inputs], [prefix + r for r in rec.outputs]
+            return [self.full(r) for r in rec.inputs], [self.full(r) for r in rec.outputs]
         return ([os.fspath(p) for p in step.inputs(self.layout, item, params)],
                 [os.fspath(p) for p in step.all_outputs(self.layout, item, params)])
 
     def _unchanged(self, cand: tuple[str, str, str, str, str]) -> bool:
         """Inputs and outputs of a fast-path candidate (key, inputs, outputs, inputs_sig,
         outputs_sig) have the stats they had when recorded."""
-        prefix = self.prefix
         _, inputs_text, outputs_text, inputs_sig, outputs_sig = cand
-        inputs = [prefix + line[:line.index("\t")] for line in inputs_text.split("\n")] if inputs_text else []
+        inputs = [self.full(line[:line.index("\t")]) for line in inputs_text.split("\n")] if inputs_text else []
         if stats_signature(inputs) != inputs_sig:
             return False
-        outputs = [prefix + line[:line.index("\t")] for line in outputs_text.split("\n")] if outputs_text else []
+        outputs = [self.full(line[:line.index("\t")]) for line in outputs_text.split("\n")] if outputs_text else []
         return stats_signature(outputs) == outputs_sig
 
     def _plan_item(self, step: Step, item: Item, params: Any, phash: str, cached_params: dict,

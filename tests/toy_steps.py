@@ -23,6 +23,8 @@ class FramesConfig:
     """Camera serial whose items raise (failure injection)."""
     crash_camera: str = runtime_field("")
     """Camera serial whose items kill their own process (a crashed pool worker)."""
+    outside_input: str = runtime_field("")
+    """A file outside the root every item also reads (as ingest reads the recording)."""
 
 
 class ToyFrames(Step):
@@ -34,7 +36,8 @@ class ToyFrames(Step):
     static_paths = True
 
     def inputs(self, layout: Layout, item: Item, params: FramesConfig) -> list[Path]:
-        return [layout.image(item.subject, item.sequence, item.camera, 0)]
+        extra = [Path(params.outside_input)] if params.outside_input else []
+        return [layout.image(item.subject, item.sequence, item.camera, 0), *extra]
 
     def outputs(self, layout: Layout, item: Item, params: FramesConfig) -> list[Path]:
         return [layout.derived(self.name, "value.txt", item.subject, item.sequence, item.camera),
@@ -46,7 +49,7 @@ class ToyFrames(Step):
             raise ValueError(f"injected failure on camera {item.camera}")
         if item.camera == p.crash_camera:
             os.kill(os.getpid(), signal.SIGKILL)
-        (src,) = self.inputs(ctx.layout, item, p)
+        src = self.inputs(ctx.layout, item, p)[0]
         started = time.time()
         value = int(src.read_text()) * p.gain
         value_file, parts = self.outputs(ctx.layout, item, p)

@@ -203,3 +203,19 @@ def test_not_a_root_is_a_clear_error(tmp_path):
     rc, out, err = run_cli("run", "toy-sum", "--root", str(tmp_path))
     assert rc == 1
     assert "is not a gsdata dataset root (no dataset.json)" in " ".join(err.split())
+
+
+def test_moving_a_root_keeps_items_with_inputs_outside_it_fresh(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("GSDATA_PLUGINS", "toy_steps")
+    layout = make_toy_root(tmp_path / "here" / "root")
+    outside = tmp_path / "recording.txt"
+    outside.write_text("raw")
+    (layout.root / "gsdata.toml").write_text(f'[toy-frames]\noutside_input = "{outside}"\n')
+    assert main(["run", "toy-sum", "--root", str(layout.root), "-j", "1", "-q"]) == 0
+    moved = tmp_path / "elsewhere" / "deeper" / "root"
+    moved.parent.mkdir(parents=True)
+    os.rename(layout.root, moved)
+    capsys.readouterr()
+    assert main(["run", "toy-sum", "--root", str(moved), "-j", "1", "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert all(not items for items in plan.values()), plan
