@@ -208,6 +208,11 @@ def run_options(args: argparse.Namespace, graph: StepGraph, steps: list[Step],
     for name in cli:
         if name not in graph.steps and name not in stages:
             raise ConfigError(f"--set: unknown step {name!r}; known: {', '.join(sorted(graph.steps))}")
+        if name not in graph.steps:
+            known = {f.name for s in graph.steps.values() if graph.owner[s.name] == name for f in dataclasses.fields(s.config)}
+            unknown = sorted(k for k in cli[name] if k.split(".")[0] not in known)
+            if unknown:
+                raise ConfigError(f"--set: no step of stage {name!r} has {', '.join(unknown)}")
     params = {s.name: resolve(s.config, sources, [graph.owner[s.name], s.name], _step_sets(graph, s, cli))
               for s in steps}
     executor_config = resolve(ExecutorConfig, sources, "executor", {})

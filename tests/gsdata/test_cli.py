@@ -92,3 +92,13 @@ def test_set_with_a_stage_name_reaches_every_step_of_the_stage(tmp_path, capsys)
     plan = json.loads(capsys.readouterr().out)
     (item,) = plan["flame-model"]
     assert any("missing input" in r and "no-flame-here" in r for r in item["reasons"])
+
+
+def test_set_with_a_stage_name_refuses_a_key_no_step_of_it_has(tmp_path, capsys):
+    from gsdata.cli import main
+    from gsdata.dataset import init_root
+
+    root = init_root(tmp_path / "root").root
+    assert main(["run", "flame-model", "--root", str(root), "--dry-run", "--set", "ingest.bogus=1"]) != 0
+    assert "no step of stage 'ingest' has bogus" in capsys.readouterr().err
+    assert main(["run", "flame-model", "--root", str(root), "--dry-run", "--set", "ingest.jpeg_quality=80"]) == 0
