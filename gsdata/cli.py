@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import sqlite3
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -148,6 +149,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except GsdataError as exc:
         console.fatal(str(exc))
         return exc.exit_code
+    except sqlite3.Error as exc:  # one the state's connection did not name (read while iterating)
+        console.fatal(f"the root's cache state (.gsdata/state.sqlite) failed: {exc}; if it is damaged, move it away")
+        return 1
     except KeyboardInterrupt:
         console.fatal("interrupted")
         return 130

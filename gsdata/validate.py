@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from gsdata import console
+from gsdata.layout import Layout
 from gsdata.schema import violations
 
 def expected_kind(rel: str) -> str | None:
@@ -88,7 +89,7 @@ def disk_violations(root: Path, rel: str, kind: str, doc: dict) -> list[tuple[st
     if kind == "ingest-manifest":
         return _manifest_on_disk(root, doc)
     if kind == "sequence-meta":
-        return _frames_on_disk(root / Path(rel).parent, doc)
+        return _frames_on_disk(Layout(root), doc)
     return []
 
 
@@ -105,13 +106,13 @@ def _manifest_on_disk(root: Path, doc: dict) -> list[tuple[str, str]]:
     return found
 
 
-def _frames_on_disk(sequence_dir: Path, doc: dict) -> list[tuple[str, str]]:
+def _frames_on_disk(layout: Layout, doc: dict) -> list[tuple[str, str]]:
     found = []
     for serial, frames in doc.get("frames", {}).items():
         valid = frames["valid"]
         if len(valid) != doc["n_frames"]:
             found.append((f"frames.{serial}.valid", f"{len(valid)} entries for n_frames {doc['n_frames']}"))
-        folder = sequence_dir / "images" / serial
+        folder = layout.images_dir(doc["subject"], doc["sequence"], serial)
         names = os.listdir(folder) if folder.is_dir() else []
         present = {int(n.split(".")[0]) for n in names if n.split(".")[0].isdigit()}
         claimed = {k for k, ok in enumerate(valid) if ok}
