@@ -25,6 +25,7 @@ KINDS = (
     "ingest-manifest",
     "cameras",
     "calibration-report",
+    "color-calibration",
     "sequence-meta",
     "alignment",
     "tracking-manifest",
@@ -112,9 +113,12 @@ def validate(doc: Any, path: str | Path, expect: str | None = None) -> None:
 def read(path: Path, kind: str) -> dict[str, Any]:
     """Load a metadata file and validate it against its schema, which must be of `kind`."""
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise SchemaError(str(path), [("", f"missing {kind} file")]) from exc
+    except UnicodeDecodeError as exc:
+        problem = f"not UTF-8 text: byte {exc.object[exc.start]:#04x} at offset {exc.start}"
+        raise SchemaError(str(path), [("", problem)]) from exc
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:

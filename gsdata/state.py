@@ -9,6 +9,7 @@ Only the process holding the root lock writes; any process may read.
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import time
 from collections.abc import Iterable
@@ -56,6 +57,57 @@ CREATE TABLE IF NOT EXISTS runs (
 """
 
 
+def state_error(path: Path, exc: sqlite3.Error) -> GsdataError:
+    """A sqlite failure as an error for people, naming the state file and what to do."""
+    text = str(exc)
+    if "malformed" in text or "not a database" in text:
+        return GsdataError(f"{path}: the cache state is damaged ({text}); move it away and run again "
+                           f"(published outputs are kept; every item then runs once more)")
+    if "disk is full" in text or "disk I/O error" in text:
+        return GsdataError(f"{path}: the disk is full or failing ({text}); free space and run again "
+                           f"(outputs published so far are kept)")
+    return GsdataError(f"{path}: cache state error: {text}")
+
+
+class _Connection(sqlite3.Connection):
+    """A sqlite connection whose failures are GsdataErrors naming the database file."""
+
+    db_path = Path()
+
+    def execute(self, *args):
+        try:
+            return super().execute(*args)
+        except sqlite3.Error as exc:
+            raise state_error(self.db_path, exc) from exc
+
+    def executemany(self, *args):
+        try:
+            return super().executemany(*args)
+        except sqlite3.Error as exc:
+            raise state_error(self.db_path, exc) from exc
+
+    def executescript(self, *args):
+        try:
+            return super().executescript(*args)
+        except sqlite3.Error as exc:
+            raise state_error(self.db_path, exc) from exc
+
+    def __exit__(self, *exc: object):
+        try:
+            return super().__exit__(*exc)
+        except sqlite3.Error as error:
+            raise state_error(self.db_path, error) from error
+
+
+def _connect(path: Path, target: str, **kwargs: object) -> _Connection:
+    try:
+        conn = sqlite3.connect(target, factory=_Connection, **kwargs)
+    except sqlite3.Error as exc:
+        raise state_error(path, exc) from exc
+    conn.db_path = path
+    return conn
+
+
 @dataclass(frozen=True)
 class RecordRow:
     """A record to write: 'ok' with the published outputs' fingerprints, or 'failed' with the error."""
@@ -87,10 +139,10 @@ class State:
                 self.conn = sqlite3.connect(":memory:")
                 self.conn.executescript(_SCHEMA)
                 return
-            self.conn = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, timeout=30)
+            self.conn = _connect(self.path, f"file:{self.path}?mode=ro", uri=True, timeout=30)
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.conn = sqlite3.connect(self.path, timeout=30)
+            self.conn = _connect(self.path, str(self.path), timeout=30)
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute("PRAGMA synchronous=FULL")
             version = self.conn.execute("PRAGMA user_version").fetchone()[0]
@@ -162,7 +214,7 @@ class State:
 
     # -- fingerprint cache -------------------------------------------------------------------
     def known_files(self) -> dict[str, tuple[Stat, str]]:
-        return {path: ((size, mtime, ino), sha) for path, size, mtime, ino, sha in self.conn.execute(
+        return {_path_of(path): ((size, mtime, ino), sha) for path, size, mtime, ino, sha in self.conn.execute(
             "SELECT path, size, mtime_ns, ino, sha256 FROM files")}
 
     def remember_files(self, files: dict[str, tuple[Stat, str]]) -> None:
@@ -171,7 +223,7 @@ class State:
         with self.conn:
             self.conn.executemany(
                 "INSERT OR REPLACE INTO files VALUES (?,?,?,?,?)",
-                [(p, *stat, sha) for p, (stat, sha) in files.items()],
+                [(_db_path(p), *stat, sha) for p, (stat, sha) in files.items()],
             )
 
     # -- runs --------------------------------------------------------------------------------
@@ -233,6 +285,20 @@ class ItemRecord:
     def outputs(self) -> dict[str, str]:
         """Root-relative output path -> fingerprint, sorted by path."""
         return self._map(6)
+
+
+def _db_path(path: str) -> str | bytes:
+    """A path as sqlite can hold it: text, or its raw bytes (a BLOB) when the file name is not
+    UTF-8 (os.fsdecode gives such names lone surrogates, which sqlite refuses)."""
+    try:
+        path.encode("utf-8")
+    except UnicodeEncodeError:
+        return os.fsencode(path)
+    return path
+
+
+def _path_of(value: str | bytes) -> str:
+    return os.fsdecode(value) if isinstance(value, bytes) else value
 
 
 def encode_map(mapping: dict[str, str | None]) -> str:

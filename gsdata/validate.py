@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from gsdata import console
+from gsdata.layout import Layout
 from gsdata.schema import violations
 
 
@@ -29,6 +30,8 @@ def expected_kind(rel: str) -> str | None:
                 "source.json": "ingest-source"}.get(name)
     if parts[2:] == ["calibration", "cameras.json"]:
         return "cameras"
+    if parts[2:] == ["calibration", "color_calibration.json"]:
+        return "color-calibration"
     if len(parts) == 5 and parts[2] == "sequences":
         return {"meta.json": "sequence-meta", "alignment.json": "alignment",
                 "manifest.json": "ingest-manifest"}.get(name)
@@ -58,11 +61,15 @@ def validate_root(root: Path) -> tuple[list[tuple[str, str, str]], int]:
             rel = os.path.relpath(path, root).replace(os.sep, "/")
             expect = expected_kind(rel)
             try:
-                doc = json.loads(path.read_text())
+                doc = json.loads(path.read_text(encoding="utf-8"))
             except json.JSONDecodeError as exc:
                 if expect is not None:
                     checked += 1
                     found.append((rel, "", f"not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}"))
+                continue
+            except UnicodeDecodeError as exc:
+                checked += 1
+                found.append((rel, "", f"not UTF-8 text: byte {exc.object[exc.start]:#04x} at offset {exc.start}"))
                 continue
             except OSError as exc:
                 found.append((rel, "", f"unreadable: {exc.strerror}"))
@@ -70,9 +77,52 @@ def validate_root(root: Path) -> tuple[list[tuple[str, str, str]], int]:
             if expect is None and not (isinstance(doc, dict) and "schema" in doc):
                 continue
             checked += 1
-            for field, message in violations(doc, rel, expect):
-                found.append((rel, field, message))
+            problems = violations(doc, rel, expect)
+            if not problems and expect is not None:
+                problems = disk_violations(root, rel, expect, doc)
+            found += [(rel, field, message) for field, message in problems]
     return found, checked
+
+
+def disk_violations(root: Path, rel: str, kind: str, doc: dict) -> list[tuple[str, str]]:
+    """What a valid manifest or sequence meta.json says about the files beside it that the disk
+    contradicts: a listed file missing or of another size, valid frames without their image."""
+    if kind == "ingest-manifest":
+        return _manifest_on_disk(root, doc)
+    if kind == "sequence-meta":
+        return _frames_on_disk(Layout(root), doc)
+    return []
+
+
+def _manifest_on_disk(root: Path, doc: dict) -> list[tuple[str, str]]:
+    found = []
+    for i, entry in enumerate(doc["files"]):
+        try:
+            size = (root / entry["path"]).stat().st_size
+        except OSError:
+            found.append((f"files.{i}", f"{entry['path']} is listed but missing"))
+            continue
+        if size != entry["size"]:
+            found.append((f"files.{i}", f"{entry['path']} has {size} bytes on disk, the manifest says {entry['size']}"))
+    return found
+
+
+def _frames_on_disk(layout: Layout, doc: dict) -> list[tuple[str, str]]:
+    found = []
+    for serial, frames in doc.get("frames", {}).items():
+        valid = frames["valid"]
+        if len(valid) != doc["n_frames"]:
+            found.append((f"frames.{serial}.valid", f"{len(valid)} entries for n_frames {doc['n_frames']}"))
+        folder = layout.images_dir(doc["subject"], doc["sequence"], serial)
+        names = os.listdir(folder) if folder.is_dir() else []
+        present = {int(n.split(".")[0]) for n in names if n.split(".")[0].isdigit()}
+        claimed = {k for k, ok in enumerate(valid) if ok}
+        if present != claimed:
+            found.append((f"frames.{serial}.valid", f"camera {serial}: {len(claimed)} valid frame(s) but "
+                          f"{len(present & claimed)} image(s) of them in images/{serial}"
+                          + (f", and {len(present - claimed)} image(s) of frames marked invalid"
+                             if present - claimed else "")))
+    return found
 
 
 def print_violations(found: list[tuple[str, str, str]], checked: int, as_json: bool) -> None:

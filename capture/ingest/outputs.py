@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 from capture.ingest.config import IngestConfig
 from capture.ingest.source import IngestSource
+from gsdata import schema
 from gsdata.dataset import now_iso
 from gsdata.layout import Layout
 from gsdata.media.image import encode_png
@@ -87,7 +88,13 @@ class Corrections:
 
 
 def load_corrections(path: Path) -> Corrections:
-    return Corrections(json.loads(Path(path).read_text()))
+    """color_calibration.json, checked against its schema (a file from before the schema existed,
+    without a "schema" field, is checked as the current version)."""
+    doc = json.loads(Path(path).read_text())
+    if isinstance(doc, dict) and "schema" not in doc:
+        schema.validate({"schema": str(schema.current("color-calibration")), **doc}, path)
+        return Corrections(doc)
+    return Corrections(schema.read(path, "color-calibration"))
 
 
 def write_png_frame(ctx: RunContext, manifest: Manifest, final: Path, linear: np.ndarray, source: Path,

@@ -11,7 +11,7 @@ import io
 import numpy as np
 
 from capture.demosaic import linear_to_srgb8
-from capture.drivers import FrameReadError, load_frame
+from capture.drivers import FrameReadError, frame_path, load_frame
 from capture.ingest.config import IngestConfig
 from capture.ingest.outputs import Encoder, Manifest, load_corrections, write
 from capture.ingest.source import IngestSource
@@ -75,9 +75,11 @@ def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
             k = int(cam_sync.trigger_of_row[row_index])
             if k < 0 or k >= n or not valid[k]:
                 continue
-            path = rec.camera_dir(take.take, serial) / row.file
             try:
-                frame = load_frame(path)
+                path, warning = frame_path(rec.camera_dir(take.take, serial), row.file, rec.frames_csv(take.take,
+                                                                                                       serial))
+                warnings += [f"camera {serial} frame {k}: {warning}"] if warning else []
+                frame = load_frame(path, rig.size_of(serial))
             except FrameReadError as exc:
                 valid[k] = False
                 issues.append({"frame": k, "kind": "corrupt", "detail": str(exc)})

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from capture.ingest.config import IngestConfig
-from capture.ingest.outputs import Manifest, load_corrections, write, write_png_frame
-from capture.ingest.source import IngestSource, source_of
+from capture.ingest.outputs import Manifest, load_corrections, write_png_frame
+from capture.ingest.source import IngestSource, read_source, source_of
 from gsdata import console, schema
 from gsdata.dataset import now_iso
 from gsdata.errors import GsdataError
@@ -88,8 +90,7 @@ class IngestColour(Step):
         if calibration is not None:
             warnings += [f"camera {f.serial}: colour chart not usable: {f.reason}" for f in calibration.failures]
         ctx.out(layout.capture_dir(subject, "colorchart")).mkdir(parents=True, exist_ok=True)
-        data = (json.dumps(doc, indent=2) + "\n").encode()
-        write(ctx, layout.colour_calibration_file(subject), data)
+        schema.write(ctx.out(layout.colour_calibration_file(subject)), "color-calibration", doc, fsync=False)
         metrics: dict[str, float | int | None] = {"cameras_corrected": len(doc.get("cameras", {}))}
         if calibration is not None:
             metrics["delta_e_between_before"] = calibration.delta_e_between_before
@@ -206,16 +207,22 @@ class IngestManifest(Step):
 
 
 def _frames(source: IngestSource, take: str, cameras: Iterable[str], warnings: list[str]):
-    """(serial, position, LoadedFrame or None, path) for every frame of a capture take."""
-    from capture.drivers import FrameReadError, load_frame
+    """(serial, position, LoadedFrame or None, path) for every frame of a capture take; a frame
+    whose size is not the camera's in the recording's rig.json is refused (None)."""
+    from capture.drivers import FrameReadError, frame_path, load_frame
     from capture.recording import read_frames_csv
+    from gsdata.rig import read_rig
 
     rec = source.layout
+    rig = read_rig(rec.rig_file)
     for serial in cameras:
-        for position, row in enumerate(read_frames_csv(rec.frames_csv(take, serial))):
+        csv_path = rec.frames_csv(take, serial)
+        for position, row in enumerate(read_frames_csv(csv_path)):
             path = rec.camera_dir(take, serial) / row.file
             try:
-                yield serial, position, load_frame(path), path
+                path, warning = frame_path(rec.camera_dir(take, serial), row.file, csv_path)
+                warnings += [warning] if warning else []
+                yield serial, position, load_frame(path, rig.size_of(serial)), path
             except FrameReadError as exc:
                 warnings.append(str(exc))
                 yield serial, position, None, path
@@ -249,6 +256,7 @@ def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout
         for subject, source in sorted(sources.items()):
             if wanted and subject not in wanted:
                 continue
+            _drop_orphans(layout, source)
             present = [c for c in rig.cameras if c.serial not in source.missing_cameras]
             subject_rig = Rig(rig.name, rig.fps, rig.exposure_ms, tuple(present), rig.sample_rate, rig.channels)
             _write_if_changed(layout.ingest_source(subject), "ingest-source", source.to_json())
@@ -257,6 +265,29 @@ def _prepare(args: argparse.Namespace, config: IngestConfig) -> Callable[[Layout
                 console.say(f"warning: subject {subject}: camera {serial} is in {args.recording}/rig.json "
                             f"but recorded nothing; it is left out of the dataset")
     return write_sources
+
+
+def _drop_orphans(layout: Layout, source: IngestSource) -> None:
+    """Move out the sequence folders the previous ingest of this subject made (its source.json
+    lists them) that this recording no longer produces, so later steps stop planning them.
+    They go to .gsdata/trash, which the next run empties; other folders are left alone."""
+    path = layout.ingest_source(source.subject)
+    try:
+        old = read_source(path) if path.exists() else None
+    except GsdataError:
+        return
+    keep = {t.sequence for t in source.takes if t.sequence}
+    for take in old.takes if old else ():
+        if not take.sequence or take.sequence in keep or not layout.sequence_dir(source.subject,
+                                                                                 take.sequence).exists():
+            continue
+        folder = layout.sequence_dir(source.subject, take.sequence)
+        trash = layout.state_dir / "trash"
+        trash.mkdir(parents=True, exist_ok=True)
+        os.replace(folder, Path(tempfile.mkdtemp(prefix=f"{source.subject}.{take.sequence}.",
+                                                 dir=trash)) / take.sequence)
+        console.say(f"warning: subject {source.subject}: sequence {take.sequence} (take {take.take}) is no longer "
+                    f"in {source.recording}; its folder {layout.relative(folder)} was removed")
 
 
 def _write_if_changed(path: Path, kind: str, body: dict) -> None:

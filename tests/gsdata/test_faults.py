@@ -161,6 +161,20 @@ def test_keep_going_runs_independent_items_and_skips_dependents(toy_root, capsys
     assert read_outputs(toy_root)["derived/toy-sum/S1/sum.txt"] == b"24"
 
 
+def test_a_crashed_pool_worker_fails_its_items_and_the_run_goes_on(toy_root, capsys):
+    assert main(["run", "toy-sum", "--root", str(toy_root.root), "-j", "2", "-q", "--keep-going",
+                 "--set", "toy-frames.crash_camera=cam1"]) == 1
+    rc, out, err = run_cli("status", "toy-sum", "--root", str(toy_root.root), "--json", "--failed")
+    failed = json.loads(out)["failed"]
+    assert failed and all(f["step"] == "toy-frames" and "worker process died" in f["error"] for f in failed)
+    # the chunks that ran beside a crash are rerun alone on a rebuilt pool: only the crashing ones fail
+    assert sorted(f["item"] for f in failed) == [f"{s}/{q}/cam1" for s in ("S1", "S2") for q in ("SEQ1", "SEQ2")]
+    done = sorted(p for p in read_outputs(toy_root) if p.endswith("value.txt"))
+    assert len(done) == 4 and all("/cam0/" in p for p in done)
+    assert main(["run", "toy-sum", "--root", str(toy_root.root), "-j", "2", "-q"]) == 0
+    assert read_outputs(toy_root)["derived/toy-sum/S1/sum.txt"] == b"24"
+
+
 def test_missing_input_fails_that_item_only(toy_root, capsys):
     toy_root.image("S2", "SEQ2", "cam0", 0).unlink()
     assert main(["run", "toy-sum", "--root", str(toy_root.root), "-j", "1", "-q", "--keep-going"]) == 1
@@ -189,3 +203,19 @@ def test_not_a_root_is_a_clear_error(tmp_path):
     rc, out, err = run_cli("run", "toy-sum", "--root", str(tmp_path))
     assert rc == 1
     assert "is not a gsdata dataset root (no dataset.json)" in " ".join(err.split())
+
+
+def test_moving_a_root_keeps_items_with_inputs_outside_it_fresh(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("GSDATA_PLUGINS", "toy_steps")
+    layout = make_toy_root(tmp_path / "here" / "root")
+    outside = tmp_path / "recording.txt"
+    outside.write_text("raw")
+    (layout.root / "gsdata.toml").write_text(f'[toy-frames]\noutside_input = "{outside}"\n')
+    assert main(["run", "toy-sum", "--root", str(layout.root), "-j", "1", "-q"]) == 0
+    moved = tmp_path / "elsewhere" / "deeper" / "root"
+    moved.parent.mkdir(parents=True)
+    os.rename(layout.root, moved)
+    capsys.readouterr()
+    assert main(["run", "toy-sum", "--root", str(moved), "-j", "1", "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert all(not items for items in plan.values()), plan

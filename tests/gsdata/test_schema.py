@@ -75,3 +75,53 @@ def test_validate_passes_a_clean_root(toy_root):
     rc, out, err = run_cli("validate", str(toy_root.root))
     assert rc == 0, err
     assert "0 violation(s)" in err
+
+
+def _colour_doc() -> dict:
+    return {"model": "affine3x3", "convention": "corrected = clip(rgb_linear @ matrix.T + offset, 0, 1)",
+            "reference_linear_rgb": [[0.2, 0.1, 0.05]] * 24,
+            "cameras": {"cam0": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "offset": [0, 0, 0],
+                                 "model": "affine3x3", "rms": 0.01, "confidence": 0.9,
+                                 "delta_e_before_mean": 5.0, "delta_e_after_mean": 1.0,
+                                 "delta_e_before": [5.0] * 24, "delta_e_after": [1.0] * 24}},
+            "failures": {"cam1": "chart not found"},
+            "delta_e_between_cameras": {"before": 4.0, "after": 1.0}}
+
+
+def test_colour_calibration_has_a_schema_that_validate_checks(toy_root, tmp_path):
+    from capture.ingest.steps import load_corrections
+
+    path = toy_root.colour_calibration_file("S1")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    schema.write(path, "color-calibration", _colour_doc())
+    assert load_corrections(path).cameras["cam0"][0].shape == (3, 3)
+    assert schema.write(tmp_path / "none.json", "color-calibration", {"model": "none", "cameras": {}})
+    bad = _colour_doc()
+    bad["cameras"]["cam0"]["matrix"] = [[1, 0], [0, 1]]
+    path.write_text(json.dumps({"schema": "gsdata/color-calibration@1", **bad}))
+    found, _ = validate_root(toy_root.root)
+    assert any(f == "subjects/S1/calibration/color_calibration.json" and "matrix" in fld for f, fld, _ in found)
+    with pytest.raises(SchemaError, match="color_calibration.json"):
+        load_corrections(path)
+
+
+def test_validate_compares_manifest_sizes_and_frame_counts_with_the_disk(toy_root):
+    layout = toy_root
+    image = layout.image("S1", "SEQ1", "cam0", 0)
+    entry = {"sha256": "0" * 64, "source": "takes/t/cam0/0.dng"}
+    files = [{"path": layout.relative(image), "size": image.stat().st_size, **entry},
+             {"path": layout.relative(layout.image("S1", "SEQ1", "cam1", 0)), "size": 999, **entry},
+             {"path": layout.relative(layout.image("S1", "SEQ1", "cam0", 7)), "size": 1, **entry}]
+    schema.write(layout.sequence_manifest("S1", "SEQ1"), "ingest-manifest",
+                 {"subject": "S1", "sequence": "SEQ1", "recording": "/rec", "files": files})
+    schema.write(layout.sequence_meta("S1", "SEQ1"), "sequence-meta",
+                 {"subject": "S1", "sequence": "SEQ1", "fps": 30.0, "n_frames": 2, "cameras": ["cam0", "cam1"],
+                  "frames": {"cam0": {"valid": [True, True]}, "cam1": {"valid": [True, False]}}})
+    found, _ = validate_root(layout.root)
+    messages = {(f, m) for f, _, m in found}
+    manifest, meta = "subjects/S1/sequences/SEQ1/manifest.json", "subjects/S1/sequences/SEQ1/meta.json"
+    assert any(f == manifest and "cam1/00000.jpg" in m and "999" in m for f, m in messages)
+    assert any(f == manifest and "cam0/00007.jpg" in m and "missing" in m for f, m in messages)
+    assert any(f == meta and "cam0" in m and "2 valid frame(s)" in m and "1 image" in m for f, m in messages)
+    assert not any("cam0/00000.jpg" in m for f, m in messages)
+    assert not any(f == meta and "cam1" in m for f, m in messages)
