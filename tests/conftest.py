@@ -94,3 +94,15 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         if saved is not None:
             os.environ["GSDATA_PLUGINS"] = saved
     return out
+
+
+SHARED_FIXTURE_GROUPS = {"demo_run": "demo", "ci_root": "ci-rig", "ci_rig": "ci-rig", "slurm_cluster": "slurm"}
+"""Session fixtures that are expensive to build: with `pytest -n N --dist loadgroup` (make test), every test
+using one runs on the same worker, so each is built once per run, not once per worker."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        groups = [g for f, g in SHARED_FIXTURE_GROUPS.items() if f in getattr(item, "fixturenames", ())]
+        if groups:
+            item.add_marker(pytest.mark.xdist_group(groups[0]))
