@@ -228,21 +228,25 @@ def _backward(params, offsets, ids, width, height, tile, alpha_min, alpha_max,
 def _sum_pairs(ids, pair_grads, n):
     grads = np.zeros((n, N_GRADS), np.float64)
     for k in range(ids.shape[0]):
-        grads[ids[k]] += pair_grads[k]
+        g = ids[k]
+        for j in range(N_GRADS):
+            grads[g, j] += pair_grads[k, j]
     return grads
 
 
 def pack(projected: Projected, colors: torch.Tensor, settings: SplatSettings) -> tuple[np.ndarray, np.ndarray]:
     """Visible Gaussians in depth order -> (their indices (M,), packed float32 rows (M, 11))."""
-    visible = projected.visible
-    depths = projected.depths.detach()
-    order = torch.argsort(torch.where(visible, depths, torch.full_like(depths, math.inf)), stable=True)
-    order = order[visible[order]]
-    opac = projected.opacities.detach()[order]
-    columns = [projected.means2d.detach()[order], projected.conics.detach()[order], opac[:, None],
-               colors.detach()[order], depths[order, None], torch.log(opac / settings.alpha_min)[:, None]]
-    params = torch.cat([col.to(torch.float32) for col in columns], 1).numpy()
-    return order.numpy(), np.ascontiguousarray(params)
+    visible = np.flatnonzero(projected.visible.numpy())
+    depths = projected.depths.detach().numpy()
+    order = visible[np.argsort(depths[visible], kind="stable")]
+    params = np.empty((len(order), N_PARAMS), np.float32)
+    params[:, MX:MY + 1] = projected.means2d.detach().numpy()[order]
+    params[:, CA:CC + 1] = projected.conics.detach().numpy()[order]
+    params[:, OP] = projected.opacities.detach().numpy()[order]
+    params[:, CR:CBL + 1] = colors.detach().numpy()[order]
+    params[:, DZ] = depths[order]
+    params[:, LEVEL] = np.log(params[:, OP] / np.float32(settings.alpha_min))
+    return order, params
 
 
 class _Composite(torch.autograd.Function):
@@ -272,7 +276,7 @@ class _Composite(torch.autograd.Function):
                   np.float32(settings.alpha_max), *grads_in, trans, last, pair_grads)
         per_row = torch.from_numpy(_sum_pairs(ids, pair_grads, params.shape[0])).to(g_color.dtype)
         full = torch.zeros((n, N_GRADS), dtype=g_color.dtype)
-        full[torch.from_numpy(order)] = per_row
+        full[torch.from_numpy(order).long()] = per_row
         return (full[:, 0:2], full[:, 2:5], full[:, 5], full[:, 6:9], full[:, 9], None, None, None, None)
 
 

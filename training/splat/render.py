@@ -76,8 +76,12 @@ def render(gaussians: Gaussians, camera: SplatCamera | CalibratedCamera, backgro
         from training.splat.gsplat_backend import render_gsplat
 
         return render_gsplat(gaussians, cam, background, settings)
-    projected = reference.project(means, gaussians.log_scales, gaussians.quats, gaussians.opacity_logits,
-                                  cam.K, cam.world_2_cam, cam.width, cam.height, settings)
+    if name == "cpu":
+        from training.splat.cpu_project import project_cpu as project
+    else:
+        project = reference.project
+    projected = project(means, gaussians.log_scales, gaussians.quats, gaussians.opacity_logits,
+                        cam.K, cam.world_2_cam, cam.width, cam.height, settings)
     if projected.means2d.requires_grad:
         projected.means2d.retain_grad()
     colors = colours(gaussians, cam)
