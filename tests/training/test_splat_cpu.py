@@ -44,7 +44,7 @@ def compare(scenes, gaussians, camera, settings=None, background=None):  # noqa:
     assert torch.equal(ref.visible, cpu.visible) and torch.equal(ref.radii, cpu.radii)
     if len(gaussians):
         pairs = [(f, getattr(leaves["torch"], f).grad, getattr(leaves["cpu"], f).grad) for f in gaussians.tensors()]
-        pairs.append(("means2d", ref.means2d.grad, cpu.means2d.grad))
+        pairs.append(("means2d", ref.means2d_grad(), cpu.means2d_grad()))
         for name, a, b in pairs:
             scale = a.abs().max().item()
             diff = (a - b).abs().max().item()
@@ -139,7 +139,7 @@ def test_screen_mean_gradient_is_exposed(scenes):  # noqa: ANN001
     g = scenes["with_grad"](scenes["random"](50, seed=11))
     out = render(g, scenes["camera"](32, 24), backend="cpu")
     out.rgb.sum().backward()
-    grad = out.means2d.grad
+    grad = out.means2d_grad()
     assert grad is not None and grad.shape == (50, 2)
     assert torch.all(grad[~out.visible] == 0) and grad[out.visible].abs().sum() > 0
     assert torch.all((out.radii > 0).any(1) == out.visible)

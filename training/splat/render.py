@@ -30,11 +30,17 @@ class SplatRender:
     visible: torch.Tensor
     """(N,) bool: the Gaussian survived culling (3DGS's visibility_filter is radii > 0, the same)."""
     means2d: torch.Tensor
-    """(N,2) projected means, OpenCV pixels. When the inputs require grad it keeps its gradient:
-    after loss.backward(), means2d.grad is the screen-space mean gradient 3DGS densification
-    accumulates (in pixels)."""
+    """(N,2) projected means, OpenCV pixels."""
     backend: str
     """The backend that drew it ("torch", "cpu" or "gsplat")."""
+    means2d_source: torch.Tensor | None = None
+    """The tensor the screen-space gradient lands on (None: `means2d` itself; gsplat: its (1,N,2))."""
+
+    def means2d_grad(self) -> torch.Tensor | None:
+        """(N,2) d loss / d means2d after loss.backward(), pixels: the screen-space mean gradient 3DGS
+        densification accumulates (None when the inputs did not require grad)."""
+        source = self.means2d if self.means2d_source is None else self.means2d_source
+        return None if source.grad is None else source.grad.reshape(-1, 2)
 
 
 def pick_backend(backend: str, device: torch.device) -> str:
