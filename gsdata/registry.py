@@ -67,6 +67,8 @@ STAGES: tuple[StageEntry, ...] = (
                "FLAME tracking", "track"),
     StageEntry("split", "avatar / train / val / test splits", "capture.align.split_stage",
                "TIMIT alignment, trimming, sentence splitting and dataset splits", "split"),
+    StageEntry("render-splats", "render a Gaussian PLY from one calibrated camera (debug picture)",
+               "training.splat.stage", "Differentiable Gaussian splatting renderer"),
     StageEntry("train", "train the Gaussian avatar and the speech model", None,
                "Training (not filed yet)", "train"),
     StageEntry("release", "package a versioned release with checksums and a datasheet", None,
