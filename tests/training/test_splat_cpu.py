@@ -153,3 +153,19 @@ def test_bad_input_is_refused(scenes):  # noqa: ANN001
         Gaussians(means=g.means, log_scales=g.log_scales, quats=g.quats[:, :3], opacity_logits=g.opacity_logits, rgb=g.rgb)
     with pytest.raises(ValueError, match="exactly one"):
         Gaussians(means=g.means, log_scales=g.log_scales, quats=g.quats, opacity_logits=g.opacity_logits)
+
+
+@pytest.mark.slow
+def test_synthetic_head(scenes):  # noqa: ANN001
+    """Gaussians on the synthetic rig's head mesh (the scene the benchmark times), front and profile views."""
+    from capture.sim.head import build_head
+
+    assets = build_head().assets
+    g = gaussians_on_mesh(assets.v_template, assets.f, count=3000, seed=2)
+    g64 = Gaussians(**{k: v.double() for k, v in g.tensors().items()}, binding=g.binding)
+    front = scenes["camera"](48, 56, distance=0.8, focal=2.0)
+    ref, _ = compare(scenes, g64, front)
+    assert (ref.alpha > 0.99).sum() > 200
+    turn = torch.tensor([[0.0, 0, 1, 0], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]], dtype=torch.float64)
+    side = type(front)(K=front.K, world_2_cam=front.world_2_cam @ turn, width=48, height=56)
+    compare(scenes, g64, side)
