@@ -173,7 +173,7 @@ def project(means: torch.Tensor, log_scales: torch.Tensor, quats: torch.Tensor, 
     z = means_c[:, 2]
     in_range = (z >= settings.near_plane) & (z <= settings.far_plane)
     # Culled Gaussians get a harmless depth so that no NaN reaches autograd through torch.where.
-    safe_c = torch.where(in_range[:, None], means_c, torch.tensor([0.0, 0.0, 1.0], dtype=means.dtype))
+    safe_c = torch.where(in_range[:, None], means_c, torch.tensor([0.0, 0.0, 1.0], dtype=means.dtype, device=means.device))
     J = perspective_jacobian(safe_c, K, width, height)
     cov_abc, det, compensation = dilate(J @ cov_c @ J.transpose(-1, -2), settings.eps2d)
     opacities = torch.sigmoid(opacity_logits)
@@ -263,8 +263,9 @@ def composite_tiled(projected: Projected, colors: torch.Tensor, width: int, heig
         colour_tiles, depth_tiles, t_tiles = [], [], []
         for x0 in range(0, width, tile):
             x1, y1 = min(x0 + tile, width) - 1, min(y0 + tile, height) - 1
-            ys, xs = torch.meshgrid(torch.arange(y0, y1 + 1, dtype=dtype), torch.arange(x0, x1 + 1, dtype=dtype),
-                                    indexing="ij")
+            device = m2d.device
+            ys, xs = torch.meshgrid(torch.arange(y0, y1 + 1, dtype=dtype, device=device),
+                                    torch.arange(x0, x1 + 1, dtype=dtype, device=device), indexing="ij")
             pixels = torch.stack([xs.reshape(-1), ys.reshape(-1)], -1)
             touch = ((m2d[:, 0] + rad[:, 0] >= x0) & (m2d[:, 0] - rad[:, 0] <= x1)
                      & (m2d[:, 1] + rad[:, 1] >= y0) & (m2d[:, 1] - rad[:, 1] <= y1))

@@ -82,6 +82,8 @@ def render(gaussians: Gaussians, camera: SplatCamera | CalibratedCamera, backgro
         from training.splat.gsplat_backend import render_gsplat
 
         return render_gsplat(gaussians, cam, background, settings)
+    if name == "cpu" and means.device.type != "cpu":
+        raise ValueError("render: backend 'cpu' takes CPU tensors; move the Gaussians to the CPU or use 'gsplat'")
     if name == "cpu":
         from training.splat.cpu_project import project_cpu as project
     else:
