@@ -53,12 +53,14 @@ def forward_backward_ms(gaussians: Gaussians, cam: SplatCamera, backend: str) ->
 
 
 def cpu_breakdown(gaussians: Gaussians, cam: SplatCamera) -> dict[str, float]:
-    """Milliseconds per stage of one cpu forward + backward, and the work counts that drive them."""
+    """Milliseconds per stage of one cpu forward + backward, the work counts that drive them, and the
+    CPU time the process used (all threads; on a loaded machine the wall time is several times more)."""
     from training.splat import cpu
     from training.splat.cpu_project import project_cpu
 
     settings = SplatSettings()
     g = Gaussians(**{k: v.detach().clone().requires_grad_(True) for k, v in gaussians.tensors().items()})
+    process_start = time.process_time()
     marks = [time.perf_counter()]
     p = project_cpu(g.means, g.log_scales, g.quats, g.opacity_logits, cam.K, cam.world_2_cam, cam.width, cam.height,
                     settings)
@@ -71,7 +73,7 @@ def cpu_breakdown(gaussians: Gaussians, cam: SplatCamera) -> dict[str, float]:
     (color_sum.sum() + trans.sum()).backward()
     marks.append(time.perf_counter())
     ms = np.diff(marks) * 1000.0
-    return {"project_ms": ms[0], "pack_bin_ms": ms[1], "composite_forward_ms": ms[2],
+    return {"process_cpu_ms": (time.process_time() - process_start) * 1000.0, "project_ms": ms[0], "pack_bin_ms": ms[1], "composite_forward_ms": ms[2],
             "backward_ms": ms[3], "visible": int(p.visible.sum()), "tile_pairs": int(len(ids))}
 
 
