@@ -5,17 +5,18 @@ optional silence between words), then a sub-word pass over the same audio that g
 phones. pocketsphinx frames are 10 ms; a word starts at the first frame of its first phone.
 
 Words missing from the CMU dictionary are added with espeak-ng's pronunciation. A search
-that does not reach the end of the prompt within the default beams is retried once with
-wide beams; if that fails too the prompt cannot be aligned (the caller may fall back to DTW).
+that does not reach the end of the prompt within the default beams, or whose phone pass
+loses its path (pocketsphinx's "Alignment failed in frame N"), is retried once with wide
+beams. If the word pass succeeded but no phone pass did, the words of the word pass are
+returned without phones; if no word pass succeeded the prompt cannot be aligned (the caller
+may fall back to DTW). Every take gets a new decoder (see ``_decoder``).
 """
 
 from __future__ import annotations
 
 import os
 import re
-import threading
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 
@@ -25,7 +26,6 @@ from capture.align.lexicon import model_dir, out_of_dictionary
 FRAME_S = 0.01
 SAMPLE_RATE = 16000
 _ALTERNATE = re.compile(r"\(\d+\)$")
-_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -36,17 +36,24 @@ class Beams:
     wbeam: float
 
 
+SILENCE_PROB = 1e-7
+"""Prior of an optional silence between two words (pocketsphinx's default is 0.005). With
+the default, the search on slow or unfamiliar voices puts silences inside continuous speech
+and squeezes the words around them; a real pause's acoustics still win over this prior."""
 DEFAULT_BEAMS = Beams(1e-48, 7e-29)
 WIDE_BEAMS = Beams(1e-80, 1e-60)
 
 
-@cache
 def _decoder(beams: Beams):  # noqa: ANN202
+    """A new decoder: pocketsphinx carries state (the cepstral mean, the search) from one
+    utterance to the next, so a decoder is never reused and a take aligns the same way
+    whatever was aligned before it."""
     from pocketsphinx import Decoder
 
     model = model_dir()
     return Decoder(hmm=os.fspath(model / "en-us"), dict=os.fspath(model / "cmudict-en-us.dict"), lm=None,
-                   samprate=SAMPLE_RATE, loglevel="FATAL", beam=beams.beam, pbeam=beams.beam, wbeam=beams.wbeam)
+                   samprate=SAMPLE_RATE, loglevel="FATAL", beam=beams.beam, pbeam=beams.beam, wbeam=beams.wbeam,
+                   silprob=SILENCE_PROB)
 
 
 def to_pcm16(samples: np.ndarray) -> bytes:
@@ -61,23 +68,44 @@ def to_pcm16(samples: np.ndarray) -> bytes:
     return ints.astype("<i2").tobytes()
 
 
-def _search(decoder, pcm: bytes, text: str) -> bool:  # noqa: ANN001
-    """Run both passes; False when the word pass does not reach the end of the prompt."""
+def _word_pass(decoder, pcm: bytes, text: str) -> bool:  # noqa: ANN001
+    """The word-level alignment search; False when it does not reach the end of the prompt."""
     decoder.set_align_text(text)
     decoder.start_utt()
     decoder.process_raw(pcm, full_utt=True)
-    decoder.end_utt()
-    hyp = decoder.hyp()
-    if hyp is None or hyp.hypstr.split() != text.split():
-        return False
     try:
-        decoder.set_alignment()
+        decoder.end_utt()
     except RuntimeError:
         return False
-    decoder.start_utt()
-    decoder.process_raw(pcm, full_utt=True)
-    decoder.end_utt()
+    hyp = decoder.hyp()
+    return hyp is not None and hyp.hypstr.split() == text.split()
+
+
+def _phone_pass(decoder, pcm: bytes) -> bool:  # noqa: ANN001
+    """The sub-word pass after a successful word pass; False when pocketsphinx's state
+    alignment fails ("Alignment failed in frame N": the phone search loses the path)."""
+    try:
+        decoder.set_alignment()
+        decoder.start_utt()
+        decoder.process_raw(pcm, full_utt=True)
+        decoder.end_utt()
+    except RuntimeError:
+        return False
     return True
+
+
+def _word_segments(decoder, words: tuple[str, ...]) -> Alignment:  # noqa: ANN001
+    """Word intervals of the word pass alone (no phones): used when no phone pass succeeds."""
+    timed, pauses = [], []
+    for seg in decoder.seg():
+        name = _ALTERNATE.sub("", seg.word)
+        start, end = seg.start_frame * FRAME_S, (seg.end_frame + 1) * FRAME_S
+        if name.startswith("<") or name.startswith("["):
+            if end > start:
+                pauses.append(Interval("", start, end))
+            continue
+        timed.append(Interval(words[len(timed)], start, end))
+    return Alignment("pocketsphinx", tuple(timed), (), tuple(pauses))
 
 
 def _intervals(decoder, words: tuple[str, ...]) -> Alignment:  # noqa: ANN001
@@ -107,13 +135,18 @@ def align_pocketsphinx(samples: np.ndarray, sample_rate: int, words: tuple[str, 
     extra = out_of_dictionary(words)
     pcm = to_pcm16(samples)
     text = " ".join(words)
-    with _LOCK:
-        for beams in (DEFAULT_BEAMS, WIDE_BEAMS):
-            decoder = _decoder(beams)
-            for i, (word, phones) in enumerate(extra.items()):
-                if decoder.lookup_word(word) is None:
-                    decoder.add_word(word, " ".join(phones), i == len(extra) - 1)
-            if _search(decoder, pcm, text):
-                return _intervals(decoder, words)
+    word_level: Alignment | None = None
+    for beams in (DEFAULT_BEAMS, WIDE_BEAMS):
+        decoder = _decoder(beams)
+        for i, (word, phones) in enumerate(extra.items()):
+            decoder.add_word(word, " ".join(phones), i == len(extra) - 1)
+        if not _word_pass(decoder, pcm, text):
+            continue
+        segments = _word_segments(decoder, words)
+        if _phone_pass(decoder, pcm):
+            return _intervals(decoder, words)
+        word_level = word_level or segments
+    if word_level is not None:
+        return word_level
     raise AlignmentError(f"pocketsphinx could not align the {len(words)}-word prompt {text[:60]!r} "
                          f"to {samples.shape[0] / sample_rate:.2f} s of audio (even with wide beams)")
