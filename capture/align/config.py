@@ -27,8 +27,12 @@ class AlignConfig:
     """Mismatch: speech allowed outside the aligned words (a restart or extra words)."""
     max_pause_s: float = 1.0
     """Mismatch: longest silence allowed between two words (a hesitation)."""
-    max_word_s: float = 1.3
-    """Mismatch: longest a single word may take."""
+    max_word_stretch: float = 3.0
+    """Mismatch: largest ratio of a word's duration to its phone count times the take's mean
+    phone duration (the take's own speaking rate)."""
+    edge_guard_s: float = 0.1
+    """Mismatch: speech closer than this to an aligned word (reverberation, boundary error)
+    is not counted as unaligned, seconds."""
     max_warp_cost: float = 0.6
     """Mismatch (dtw): largest relative warp cost of a take that is its prompt."""
 

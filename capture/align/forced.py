@@ -2,13 +2,13 @@
 
 Two passes, as pocketsphinx does it: a word-level alignment search over the prompt (with
 optional silence between words), then a sub-word pass over the same audio that gives the
-phones. pocketsphinx frames are 10 ms; a word starts at the first frame of its first phone.
+phones. pocketsphinx frames are 10 ms (but see Beams.frame_rate); a word starts at the first frame of its first phone.
 
 Words missing from the CMU dictionary are added with espeak-ng's pronunciation. A search
 that does not reach the end of the prompt within the default beams, or whose phone pass
-loses its path (pocketsphinx's "Alignment failed in frame N"), is retried once with wide
-beams. If the word pass succeeded but no phone pass did, the words of the word pass are
-returned without phones; if no word pass succeeded the prompt cannot be aligned (the caller
+loses its path (pocketsphinx's "Alignment failed in frame N"), is retried with wide beams,
+then with wide beams and shorter frames (fast speech). If a word pass succeeded but no phone
+pass did, the words of the word pass are returned without phones; if no word pass succeeded the prompt cannot be aligned (the caller
 may fall back to DTW). Every take gets a new decoder (see ``_decoder``).
 """
 
@@ -23,17 +23,23 @@ import numpy as np
 from capture.align.alignment import Alignment, AlignmentError, Interval
 from capture.align.lexicon import model_dir, out_of_dictionary
 
-FRAME_S = 0.01
 SAMPLE_RATE = 16000
 _ALTERNATE = re.compile(r"\(\d+\)$")
 
 
 @dataclass(frozen=True)
 class Beams:
-    """pocketsphinx search beams (probability ratios to the best path)."""
+    """pocketsphinx search beams (probability ratios to the best path) and frame rate."""
 
     beam: float
     wbeam: float
+    frame_rate: int = 100
+    """Frames per second. Each phone takes at least 3 frames (its HMM's states), so at 100 a
+    phone shorter than 30 ms (fast speech) cannot be fitted; the last try uses more."""
+
+    @property
+    def frame_s(self) -> float:
+        return 1.0 / self.frame_rate
 
 
 SILENCE_PROB = 1e-7
@@ -42,6 +48,8 @@ the default, the search on slow or unfamiliar voices puts silences inside contin
 and squeezes the words around them; a real pause's acoustics still win over this prior."""
 DEFAULT_BEAMS = Beams(1e-48, 7e-29)
 WIDE_BEAMS = Beams(1e-80, 1e-60)
+FAST_BEAMS = Beams(1e-80, 1e-60, frame_rate=150)
+TRIES = (DEFAULT_BEAMS, WIDE_BEAMS, FAST_BEAMS)
 
 
 def _decoder(beams: Beams):  # noqa: ANN202
@@ -52,7 +60,7 @@ def _decoder(beams: Beams):  # noqa: ANN202
 
     model = model_dir()
     return Decoder(hmm=os.fspath(model / "en-us"), dict=os.fspath(model / "cmudict-en-us.dict"), lm=None,
-                   samprate=SAMPLE_RATE, loglevel="FATAL", beam=beams.beam, pbeam=beams.beam, wbeam=beams.wbeam,
+                   samprate=SAMPLE_RATE, frate=beams.frame_rate, loglevel="FATAL", beam=beams.beam, pbeam=beams.beam, wbeam=beams.wbeam,
                    silprob=SILENCE_PROB)
 
 
@@ -94,12 +102,12 @@ def _phone_pass(decoder, pcm: bytes) -> bool:  # noqa: ANN001
     return True
 
 
-def _word_segments(decoder, words: tuple[str, ...]) -> Alignment:  # noqa: ANN001
+def _word_segments(decoder, words: tuple[str, ...], frame_s: float) -> Alignment:  # noqa: ANN001
     """Word intervals of the word pass alone (no phones): used when no phone pass succeeds."""
     timed, pauses = [], []
     for seg in decoder.seg():
         name = _ALTERNATE.sub("", seg.word)
-        start, end = seg.start_frame * FRAME_S, (seg.end_frame + 1) * FRAME_S
+        start, end = seg.start_frame * frame_s, (seg.end_frame + 1) * frame_s
         if name.startswith("<") or name.startswith("["):
             if end > start:
                 pauses.append(Interval("", start, end))
@@ -108,19 +116,19 @@ def _word_segments(decoder, words: tuple[str, ...]) -> Alignment:  # noqa: ANN00
     return Alignment("pocketsphinx", tuple(timed), (), tuple(pauses))
 
 
-def _intervals(decoder, words: tuple[str, ...]) -> Alignment:  # noqa: ANN001
+def _intervals(decoder, words: tuple[str, ...], frame_s: float) -> Alignment:  # noqa: ANN001
     alignment = decoder.get_alignment()
     timed_words, phones, pauses = [], [], []
     for entry in alignment:
         name = _ALTERNATE.sub("", entry.name)
-        start, end = entry.start * FRAME_S, (entry.start + entry.duration) * FRAME_S
+        start, end = entry.start * frame_s, (entry.start + entry.duration) * frame_s
         score = entry.score / max(entry.duration, 1)
         if name.startswith("<") or name.startswith("["):
             pauses.append(Interval("", start, end, score))
             continue
         timed_words.append(Interval(words[len(timed_words)], start, end, score))
         for phone in entry:
-            phones.append(Interval(phone.name, phone.start * FRAME_S, (phone.start + phone.duration) * FRAME_S,
+            phones.append(Interval(phone.name, phone.start * frame_s, (phone.start + phone.duration) * frame_s,
                                    phone.score / max(phone.duration, 1)))
     return Alignment("pocketsphinx", tuple(timed_words), tuple(phones), tuple(pauses))
 
@@ -136,17 +144,17 @@ def align_pocketsphinx(samples: np.ndarray, sample_rate: int, words: tuple[str, 
     pcm = to_pcm16(samples)
     text = " ".join(words)
     word_level: Alignment | None = None
-    for beams in (DEFAULT_BEAMS, WIDE_BEAMS):
+    for beams in TRIES:
         decoder = _decoder(beams)
         for i, (word, phones) in enumerate(extra.items()):
             decoder.add_word(word, " ".join(phones), i == len(extra) - 1)
         if not _word_pass(decoder, pcm, text):
             continue
-        segments = _word_segments(decoder, words)
+        segments = _word_segments(decoder, words, beams.frame_s)
         if _phone_pass(decoder, pcm):
-            return _intervals(decoder, words)
+            return _intervals(decoder, words, beams.frame_s)
         word_level = word_level or segments
     if word_level is not None:
         return word_level
     raise AlignmentError(f"pocketsphinx could not align the {len(words)}-word prompt {text[:60]!r} "
-                         f"to {samples.shape[0] / sample_rate:.2f} s of audio (even with wide beams)")
+                         f"to {samples.shape[0] / sample_rate:.2f} s of audio (even with wide beams, short frames)")

@@ -43,14 +43,32 @@ def model_dir() -> Path:
 
 
 @cache
-def cmu_words() -> frozenset[str]:
-    """Words of the shipped CMU dictionary (alternates like ``read(2)`` folded into ``read``)."""
-    words = set()
+def cmu_pronunciations() -> dict[str, tuple[str, ...]]:
+    """The shipped CMU dictionary: word -> its first pronunciation (alternates like
+    ``read(2)`` folded into ``read``)."""
+    found: dict[str, tuple[str, ...]] = {}
     with open(os.fspath(model_dir() / "cmudict-en-us.dict"), encoding="utf-8") as handle:
         for line in handle:
-            head = line.split(" ", 1)[0]
-            words.add(head.split("(", 1)[0])
-    return frozenset(words)
+            head, *phones = line.split()
+            found.setdefault(head.split("(", 1)[0], tuple(phones))
+    return found
+
+
+@cache
+def cmu_words() -> frozenset[str]:
+    """Words of the shipped CMU dictionary."""
+    return frozenset(cmu_pronunciations())
+
+
+def phone_count(word: str) -> int:
+    """Phones of ``word`` (CMU dictionary, else espeak-ng), at least 1."""
+    phones = cmu_pronunciations().get(word)
+    if phones is None:
+        try:
+            phones = espeak_pronunciation(word)
+        except PronunciationError:
+            phones = ()
+    return max(len(phones), 1)
 
 
 def espeak_to_arpabet(phones: list[str]) -> tuple[str, ...]:

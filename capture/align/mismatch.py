@@ -4,10 +4,13 @@ Each test gives a statistic and a threshold; the take's score is the largest rat
 so a score of 1 or more flags it, and the reason names the test(s) that did:
 
 - unaligned speech: speech (by voice activity) the aligner had to put in a silence between
-  words, or before the first / after the last word. A restart ("She had your... She had your
-  dark suit") or extra words end up there.
+  words, or before the first / after the last word, more than ``edge_guard_s`` from a word
+  (reverberation and the aligner's boundary error live there). A restart ("She had your...
+  She had your dark suit") or extra words end up there.
 - long pause: the longest silence between two words (a hesitation).
-- stretched word: the longest word; a forced alignment of the wrong words stretches some.
+- stretched word: the longest word against its expected length at the take's own speaking
+  rate (its phone count times the take's mean phone duration over all words), so a long
+  word said slowly is not stretched; a forced alignment of the wrong words stretches some.
 - warp cost (DTW only): the path's mean frame distance against the band's; near 1 when the
   recording is not the prompt.
 - not aligned: pocketsphinx could not fit the prompt at all and no fallback was allowed.
@@ -18,7 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from capture.align.alignment import Alignment
+from capture.align.lexicon import phone_count
 from capture.align.vad import Segment, speech_within
 
 
@@ -30,8 +36,11 @@ class MismatchConfig:
     """Speech allowed outside the aligned words."""
     max_pause_s: float = 1.0
     """Longest silence allowed between two words."""
-    max_word_s: float = 1.3
-    """Longest a single word may take."""
+    max_word_stretch: float = 3.0
+    """Largest ratio of a word's duration to its phone count times the take's mean phone
+    duration."""
+    edge_guard_s: float = 0.1
+    """Speech this close to an aligned word is not counted as unaligned, seconds."""
     max_warp_cost: float = 0.6
     """Largest DTW path cost (relative to the band) of a take that is its prompt."""
 
@@ -51,21 +60,28 @@ class Verdict:
 def judge(alignment: Alignment | None, speech: tuple[Segment, ...], config: MismatchConfig,
           failure: str = "") -> Verdict:
     """The verdict on one take: ``alignment`` None when no aligner could fit the prompt
-    (``failure`` says why)."""
+    (``failure`` says why); ``speech`` the voice-activity windows (``vad.active_windows``)."""
     if alignment is None:
         return Verdict(True, float("inf"), f"not aligned: {failure}", {})
     words = alignment.words
     gaps = [(a.end_s, b.start_s) for a, b in zip(words, words[1:])]
-    outside = [(-1e9, words[0].start_s), (words[-1].end_s, 1e9), *gaps]
+    guard = config.edge_guard_s
+    outside = [(-1e9, words[0].start_s - guard), (words[-1].end_s + guard, 1e9),
+               *((a + guard, b - guard) for a, b in gaps)]
+    phones = np.array([phone_count(w.label) for w in words], np.float64)
+    durations = np.array([w.duration_s for w in words])
+    phone_s = max(float(durations.sum() / phones.sum()), 1e-3)
     stats = {
-        "unaligned_speech_s": sum(speech_within(speech, a, b) for a, b in outside),
+        "unaligned_speech_s": sum(speech_within(speech, a, b) for a, b in outside if b > a),
         "longest_pause_s": max((b - a for a, b in gaps), default=0.0),
-        "longest_word_s": max(w.duration_s for w in words),
+        "longest_word_s": float(durations.max()),
+        "mean_phone_s": phone_s,
+        "word_stretch": float((durations / (phones * phone_s)).max()),
     }
     ratios = {
         "unaligned speech": stats["unaligned_speech_s"] / config.max_unaligned_speech_s,
         "long pause": stats["longest_pause_s"] / config.max_pause_s,
-        "stretched word": stats["longest_word_s"] / config.max_word_s,
+        "stretched word": stats["word_stretch"] / config.max_word_stretch,
     }
     if alignment.cost is not None:
         stats["warp_cost"] = alignment.cost

@@ -15,20 +15,28 @@ CODE_VERSION = "1"
 
 
 class SpeechFileError(ValueError):
-    """A sequence's speech file is not 16 kHz mono audio."""
+    """A sequence's speech file is not mono audio at ALIGN_RATE Hz or more."""
 
 
 def read_speech(path: Path) -> tuple[np.ndarray, int]:
-    """(N,) float32 samples and the rate of a mono WAV file."""
+    """(N,) float32 samples of a mono WAV file at ALIGN_RATE Hz (higher rates are resampled)
+    and that rate. Refuses other channel counts, lower rates and empty files, naming the file."""
     import numpy as np
     from scipy.io import wavfile
+
+    from capture.align.take import ALIGN_RATE, to_align_rate
 
     rate, data = wavfile.read(path)
     if data.ndim != 1:
         raise SpeechFileError(f"{path}: expected mono speech audio, got {data.shape[1]} channels")
+    if rate < ALIGN_RATE:
+        raise SpeechFileError(f"{path}: speech audio is {rate} Hz, expected at least {ALIGN_RATE} Hz "
+                              f"(the aligners' acoustic models need the band up to {ALIGN_RATE // 2} Hz)")
+    if data.size == 0:
+        raise SpeechFileError(f"{path}: speech audio has no samples")
     if data.dtype.kind == "i":
         data = data / float(np.iinfo(data.dtype).max)
-    return data.astype(np.float32), int(rate)
+    return to_align_rate(data.astype(np.float32), int(rate)), ALIGN_RATE
 
 
 def alignment_document(layout: Layout, item: Item, meta: dict, result, config: AlignConfig,  # noqa: ANN001

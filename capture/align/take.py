@@ -11,10 +11,13 @@ import numpy as np
 from capture.align.alignment import Alignment, AlignmentError
 from capture.align.config import AlignConfig
 from capture.align.mismatch import MismatchConfig, Verdict, judge
-from capture.align.vad import Segment, speech_segments
+from capture.align.vad import Segment, active_windows, segments_of, speech_probabilities
 from capture.prompts import normalise_words
 
 log = logging.getLogger("gsdata.align")
+
+ALIGN_RATE = 16000
+"""The rate the aligners work at (pocketsphinx's en-us model, silero-vad)."""
 
 
 @dataclass(frozen=True)
@@ -39,20 +42,34 @@ class TakeAlignment:
 
 
 def mismatch_config(config: AlignConfig) -> MismatchConfig:
-    return MismatchConfig(config.max_unaligned_speech_s, config.max_pause_s, config.max_word_s,
-                          config.max_warp_cost)
+    return MismatchConfig(max_unaligned_speech_s=config.max_unaligned_speech_s, max_pause_s=config.max_pause_s,
+                          max_word_stretch=config.max_word_stretch, edge_guard_s=config.edge_guard_s,
+                          max_warp_cost=config.max_warp_cost)
 
 
-def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignConfig,
-               speech: tuple[Segment, ...] | None = None) -> TakeAlignment:
-    """Align prompt ``text`` to mono ``samples`` (N,) at 16 kHz (times in seconds from the
-    first sample); ``speech`` is computed when not given."""
+def to_align_rate(samples: np.ndarray, sample_rate: int) -> np.ndarray:
+    """Mono ``samples`` (N,) at ``sample_rate`` Hz -> float32 at ALIGN_RATE Hz."""
+    from capture.ingest.sequence import speech_16k
+
+    if sample_rate <= 0:
+        raise ValueError(f"sample rate must be positive, got {sample_rate}")
+    if sample_rate == ALIGN_RATE:
+        return np.asarray(samples, np.float32)
+    return speech_16k(np.asarray(samples), sample_rate, ALIGN_RATE)
+
+
+def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignConfig) -> TakeAlignment:
+    """Align prompt ``text`` to mono ``samples`` (N,) at any rate (resampled to ALIGN_RATE;
+    times in seconds from the first sample). Never raises for what the audio holds: a take
+    no aligner fits gets a flagged verdict."""
     from capture.align.dtw import DtwConfig, align_dtw
     from capture.align.forced import align_pocketsphinx
 
     words = normalise_words(text)
-    if speech is None:
-        speech = speech_segments(samples, sample_rate, config.vad_threshold, config.vad_min_silence_ms)
+    samples, sample_rate = to_align_rate(samples, sample_rate), ALIGN_RATE
+    probabilities = speech_probabilities(samples, sample_rate)
+    speech = segments_of(probabilities, samples.size, config.vad_threshold, config.vad_min_silence_ms)
+    active = active_windows(probabilities, config.vad_threshold)
     notes: list[str] = []
     alignment: Alignment | None = None
     if not speech:
@@ -61,8 +78,8 @@ def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignCo
     if config.method in ("auto", "pocketsphinx"):
         try:
             alignment = align_pocketsphinx(samples, sample_rate, words)
-        except AlignmentError as exc:
-            notes.append(str(exc))
+        except (AlignmentError, RuntimeError) as exc:  # RuntimeError: pocketsphinx's own failures
+            notes.append(f"pocketsphinx: {exc}")
     if alignment is None and config.method in ("auto", "dtw"):
         try:
             alignment = align_dtw(samples, sample_rate, text, words, (speech[0].start_s, speech[-1].end_s),
@@ -71,7 +88,7 @@ def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignCo
             notes.append(str(exc))
     if notes:
         log.info("align: %s", "; ".join(notes))
-    verdict = judge(alignment, speech, mismatch_config(config), "; ".join(notes))
+    verdict = judge(alignment, active, mismatch_config(config), "; ".join(notes))
     return TakeAlignment(alignment, speech, verdict, tuple(notes))
 
 
