@@ -13,6 +13,9 @@ class AlignConfig:
     method: Literal["auto", "pocketsphinx", "dtw"] = "auto"
     """Aligner: pocketsphinx (en-us acoustic model), dtw (espeak-ng synthesis + MFCC warping),
     or auto: pocketsphinx, falling back to dtw where pocketsphinx cannot align."""
+    refine_onsets: bool = True
+    """Move the onsets of words after a silence to the silence's end in the short-time
+    energy (capture.align.onsets)."""
     pad_s: float = 0.2
     """Kept before the speech onset and after its offset in the trimmed frame range."""
     vad_threshold: float = 0.5
@@ -28,7 +31,7 @@ class AlignConfig:
     max_pause_s: float = 1.0
     """Mismatch: longest silence allowed between two words (a hesitation)."""
     max_word_stretch: float = 3.0
-    """Mismatch: largest ratio of a word's duration to its phone count times the take's mean
+    """Mismatch: largest ratio of a word's duration to its phone count times the take's median
     phone duration (the take's own speaking rate)."""
     edge_guard_s: float = 0.1
     """Mismatch: speech closer than this to an aligned word (reverberation, boundary error)

@@ -60,15 +60,20 @@ def cmu_words() -> frozenset[str]:
     return frozenset(cmu_pronunciations())
 
 
-def phone_count(word: str) -> int:
-    """Phones of ``word`` (CMU dictionary, else espeak-ng), at least 1."""
+def pronunciation(word: str) -> tuple[str, ...]:
+    """ARPAbet phones of ``word``: the CMU dictionary's first, else espeak-ng's, else none."""
     phones = cmu_pronunciations().get(word)
     if phones is None:
         try:
             phones = espeak_pronunciation(word)
         except PronunciationError:
             phones = ()
-    return max(len(phones), 1)
+    return phones
+
+
+def phone_count(word: str) -> int:
+    """Phones of ``word`` (see ``pronunciation``), at least 1."""
+    return max(len(pronunciation(word)), 1)
 
 
 def espeak_to_arpabet(phones: list[str]) -> tuple[str, ...]:

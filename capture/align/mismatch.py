@@ -9,7 +9,7 @@ so a score of 1 or more flags it, and the reason names the test(s) that did:
   She had your dark suit") or extra words end up there.
 - long pause: the longest silence between two words (a hesitation).
 - stretched word: the longest word against its expected length at the take's own speaking
-  rate (its phone count times the take's mean phone duration over all words), so a long
+  rate (its phone count times the take's median phone duration over its words), so a long
   word said slowly is not stretched; a forced alignment of the wrong words stretches some.
 - warp cost (DTW only): the path's mean frame distance against the band's; near 1 when the
   recording is not the prompt.
@@ -28,6 +28,10 @@ from capture.align.lexicon import phone_count
 from capture.align.vad import Segment, speech_within
 
 
+MIN_PHONES = 3
+"""Phones a word is expected to last at least (the stretched-word test)."""
+
+
 @dataclass(frozen=True)
 class MismatchConfig:
     """Thresholds of the mismatch tests."""
@@ -37,7 +41,7 @@ class MismatchConfig:
     max_pause_s: float = 1.0
     """Longest silence allowed between two words."""
     max_word_stretch: float = 3.0
-    """Largest ratio of a word's duration to its phone count times the take's mean phone
+    """Largest ratio of a word's duration to its phone count times the take's median phone
     duration."""
     edge_guard_s: float = 0.1
     """Speech this close to an aligned word is not counted as unaligned, seconds."""
@@ -68,14 +72,16 @@ def judge(alignment: Alignment | None, speech: tuple[Segment, ...], config: Mism
     guard = config.edge_guard_s
     outside = [(-1e9, words[0].start_s - guard), (words[-1].end_s + guard, 1e9),
                *((a + guard, b - guard) for a, b in gaps)]
-    phones = np.array([phone_count(w.label) for w in words], np.float64)
+    # A word is expected to last its phone count (at least MIN_PHONES: a short function word
+    # may be said in full) times the take's median phone duration.
+    phones = np.array([max(phone_count(w.label), MIN_PHONES) for w in words], np.float64)
     durations = np.array([w.duration_s for w in words])
-    phone_s = max(float(durations.sum() / phones.sum()), 1e-3)
+    phone_s = max(float(np.median(durations / phones)), 1e-3)
     stats = {
         "unaligned_speech_s": sum(speech_within(speech, a, b) for a, b in outside if b > a),
         "longest_pause_s": max((b - a for a, b in gaps), default=0.0),
         "longest_word_s": float(durations.max()),
-        "mean_phone_s": phone_s,
+        "median_phone_s": phone_s,
         "word_stretch": float((durations / (phones * phone_s)).max()),
     }
     ratios = {

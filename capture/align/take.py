@@ -11,6 +11,7 @@ import numpy as np
 from capture.align.alignment import Alignment, AlignmentError
 from capture.align.config import AlignConfig
 from capture.align.mismatch import MismatchConfig, Verdict, judge
+from capture.align.onsets import refine_onsets
 from capture.align.vad import Segment, active_windows, segments_of, speech_probabilities
 from capture.prompts import normalise_words
 
@@ -86,6 +87,8 @@ def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignCo
                                   DtwConfig(config.dtw_voice, band_fraction=config.dtw_band_fraction))
         except AlignmentError as exc:
             notes.append(str(exc))
+    if alignment is not None and config.refine_onsets:
+        alignment = refine_onsets(alignment, samples, sample_rate)
     if notes:
         log.info("align: %s", "; ".join(notes))
     verdict = judge(alignment, active, mismatch_config(config), "; ".join(notes))
