@@ -103,12 +103,6 @@ def _speech_span(n_samples: int, sample_rate: int, start_s: float, end_s: float)
     return a, b
 
 
-def _reference_span(sample_rate: int, start_s: float, end_s: float, before_s: float, after_s: float) -> tuple[int, int]:
-    """Samples of the (silence-padded) reference from ``before_s`` ahead of its speech to
-    ``after_s`` past it: the same margins the recording has, so the warp's corners match."""
-    return int(round((start_s - before_s) * sample_rate)), int(round((end_s + after_s) * sample_rate))
-
-
 def _split_units(words: tuple[str, ...], units: list[tuple[str, float, float]]) -> list[tuple[str, float, float]]:
     """espeak word units (one may cover "on the") -> one (word, start, end) per prompt word;
     a merged unit is shared among its words by their letter counts."""
@@ -133,25 +127,19 @@ def align_dtw(samples: np.ndarray, sample_rate: int, text: str, words: tuple[str
     spoken = [p for p in synth.phones if not p.is_pause]
     if not spoken:
         raise AlignmentError(f"DTW: espeak-ng spoke no phonemes for {text[:60]!r}")
+    ra, rb = _speech_span(synth.samples.size, sample_rate, spoken[0].start_s, spoken[-1].end_s)
     if speech_s[1] - speech_s[0] < 0.1:
         raise AlignmentError(f"DTW: only {max(speech_s[1] - speech_s[0], 0.0):.2f} s of speech to align "
                              f"{text[:60]!r} to")
     qa, qb = _speech_span(samples.size, sample_rate, *speech_s)
-    # The reference gets exactly the recording's margins (a short lead-in leaves less than
-    # MARGIN_S before the onset); it is padded with silence so it has them to give.
-    pad = int(MARGIN_S * sample_rate)
-    reference = np.concatenate([np.zeros(pad, np.float32), synth.samples, np.zeros(pad, np.float32)])
-    ra, rb = _reference_span(sample_rate, spoken[0].start_s + pad / sample_rate, spoken[-1].end_s + pad / sample_rate,
-                             max(speech_s[0] - qa / sample_rate, 0.0), max(qb / sample_rate - speech_s[1], 0.0))
-    ra, rb = max(ra, 0), min(rb, reference.size)
-    ref, query = mfcc(reference[ra:rb], sample_rate), mfcc(samples[qa:qb], sample_rate)
+    ref, query = mfcc(synth.samples[ra:rb], sample_rate), mfcc(samples[qa:qb], sample_rate)
     cost = np.sqrt(((ref[:, None, :] - query[None, :, :]) ** 2).sum(-1))
     radius = int(max(0.5 / HOP_S, config.band_fraction * max(cost.shape), abs(cost.shape[0] - cost.shape[1]) + 5))
     path = banded_dtw(cost, radius)
     first_query = np.full(ref.shape[0], -1)
     for i, j in path[::-1]:
         first_query[i] = j
-    ref_start_s, query_start_s = ra / sample_rate - pad / sample_rate, qa / sample_rate
+    ref_start_s, query_start_s = ra / sample_rate, qa / sample_rate
 
     def warp(t: float) -> float:
         i = int(np.clip(round((t - ref_start_s) / HOP_S), 0, ref.shape[0] - 1))

@@ -75,7 +75,7 @@ def refine_onsets(alignment: Alignment, samples: np.ndarray, sample_rate: int,
         pause = (before, w.start_s + 2 * HOP_S)
         best, overlap = None, 0.0
         for a, b in runs:
-            start, end = a * HOP_S, b * HOP_S
+            start, end = float(a * HOP_S), float(b * HOP_S)
             if end <= before or start >= w.start_s + config.reach_s:
                 continue
             if k and w.start_s - before < HOP_S and (end - start < config.absorbed_pause_s or start > w.start_s):
