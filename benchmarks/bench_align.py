@@ -78,7 +78,8 @@ def _summary(outcomes: list[Outcome]) -> dict:
     out: dict = {"takes": len(outcomes), "aligned": sum(not o.raised and bool(o.words) for o in outcomes),
                  "raised": sum(bool(o.raised) for o in outcomes)}
     if err.size:
-        out |= {"onset_ms_median": round(float(np.median(err)), 1), "onset_ms_p95": round(float(np.percentile(err, 95)), 1),
+        out |= {"onset_ms_median": round(float(np.median(err)), 1),
+                "onset_ms_p95": round(float(np.percentile(err, 95)), 1),
                 "onset_ms_max": round(float(err.max()), 1), "words": int(err.size)}
     if bad:
         out["mismatch_recall"] = round(sum(o.flagged for o in bad) / len(bad), 3)

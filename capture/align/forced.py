@@ -2,14 +2,16 @@
 
 Two passes, as pocketsphinx does it: a word-level alignment search over the prompt (with
 optional silence between words), then a sub-word pass over the same audio that gives the
-phones. pocketsphinx frames are 10 ms (but see Beams.frame_rate); a word starts at the first frame of its first phone.
+phones. pocketsphinx frames are 10 ms (but see Beams.frame_rate); a word starts at the first
+frame of its first phone.
 
 Words missing from the CMU dictionary are added with espeak-ng's pronunciation. A search
 that does not reach the end of the prompt within the default beams, or whose phone pass
 loses its path (pocketsphinx's "Alignment failed in frame N"), is retried with wide beams,
 then with wide beams and shorter frames (fast speech). If a word pass succeeded but no phone
-pass did, the words of the word pass are returned without phones; if no word pass succeeded the prompt cannot be aligned (the caller
-may fall back to DTW). Every take gets a new decoder (see ``_decoder``).
+pass did, the words of the word pass are returned without phones; if no word pass succeeded
+the prompt cannot be aligned (the caller may fall back to DTW). Every take gets a new
+decoder (see ``_decoder``).
 """
 
 from __future__ import annotations
@@ -60,8 +62,8 @@ def _decoder(beams: Beams):  # noqa: ANN202
 
     model = model_dir()
     return Decoder(hmm=os.fspath(model / "en-us"), dict=os.fspath(model / "cmudict-en-us.dict"), lm=None,
-                   samprate=SAMPLE_RATE, frate=beams.frame_rate, loglevel="FATAL", beam=beams.beam, pbeam=beams.beam, wbeam=beams.wbeam,
-                   silprob=SILENCE_PROB)
+                   samprate=SAMPLE_RATE, frate=beams.frame_rate, loglevel="FATAL", beam=beams.beam,
+                   pbeam=beams.beam, wbeam=beams.wbeam, silprob=SILENCE_PROB)
 
 
 def to_pcm16(samples: np.ndarray) -> bytes:
