@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy.signal import fftconvolve
 
 from capture.prompts import normalise_words
 from capture.sim.speech import synthesize
@@ -106,8 +107,8 @@ def degrade(speech: np.ndarray, span: tuple[int, int], condition: Condition, see
     if condition.noise == "none":
         return x.astype(np.float32)
     if condition.noise == "room":
-        x = np.convolve(x, room_impulse_response(condition.rt60_s, condition.sample_rate, rng))[: x.size]
-        noise = np.convolve(pink_noise(x.size, rng),
+        x = fftconvolve(x, room_impulse_response(condition.rt60_s, condition.sample_rate, rng))[: x.size]
+        noise = fftconvolve(pink_noise(x.size, rng),
                             room_impulse_response(condition.rt60_s, condition.sample_rate, rng))[: x.size]
     else:
         noise = rng.normal(size=x.size)
