@@ -204,6 +204,10 @@ class Layout:
         """NeRSemble benchmark keys for the whole sequence."""
         return self.tracking_dir(subject, sequence) / "tracking.npz"
 
+    def tracking_mesh(self, subject: str, sequence: str) -> Path:
+        """The tracked mesh of every frame: vertices (T, V, 3) metres, faces (F, 3), frames (T,)."""
+        return self.tracking_dir(subject, sequence) / "mesh.npz"
+
     def tracking_manifest(self, subject: str, sequence: str) -> Path:
         return self.tracking_dir(subject, sequence) / "manifest.json"
 

@@ -71,6 +71,10 @@ STAGES: tuple[StageEntry, ...] = (
                "Training (not filed yet)", "train"),
     StageEntry("release", "package a versioned release with checksums and a datasheet", None,
                "Release (not filed yet)", "release"),
+    StageEntry("report", "static HTML report of a root: DAG status, stage metrics, pictures", "gsdata.report.stage",
+               "See the dataset: an HTML report per root and a web 3D viewer"),
+    StageEntry("view", "local web 3D viewer (viser): cameras, landmarks, tracked mesh, splats", "gsdata.view.stage",
+               "See the dataset: an HTML report per root and a web 3D viewer"),
 )
 
 

@@ -102,6 +102,9 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
     flagged = qa.flagged(config)
 
     write_tracking_npz(ctx.out(layout.tracking_npz(s, q)), seq)
+    # The posed mesh, for viewers and reports that cannot pose FLAME themselves (they sit below tracking/).
+    np.savez_compressed(ctx.out(layout.tracking_mesh(s, q)), vertices=vertices.astype(np.float32),
+                        faces=np.asarray(fitter.faces, np.int32), frames=np.asarray(seq.frames, np.int32))
     pad = {} if model.synthetic else {"n_shape": 300, "n_expr": 100}
     files = [layout.relative(layout.tracking_npz(s, q))]
     for i, frame in enumerate(seq.frames):

@@ -121,7 +121,7 @@ class Track(Step):
     def outputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s, q = item.subject, item.sequence
         return [layout.tracking_npz(s, q), layout.flame_param_dir(s, q), layout.tracking_manifest(s, q),
-                layout.report("track", s, q, suffix=".png")]
+                layout.tracking_mesh(s, q), layout.report("track", s, q, suffix=".png")]
 
     def run(self, ctx: RunContext) -> None:
         from tracking.fitting.run import track_sequence

@@ -1,0 +1,151 @@
+"""Build the report: the index page (DAG status, per-step metric tables, subject links), one page
+per subject (its calibration, subject-level steps, sequences) and one per sequence (sync, words
+with audio, mattes, landmarks, tracking overlays and QA, every picture its steps drew)."""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gsdata import atomic, console, schema
+from gsdata.dataset import now_iso
+from gsdata.errors import GsdataError
+from gsdata.layout import Layout
+from gsdata.report import html as H
+from gsdata.report.assets import Assets
+from gsdata.report.config import ReportConfig
+from gsdata.report.records import StageReport, Unreadable, stage_reports
+from gsdata.status import STATES, StatusTable
+
+
+@dataclass
+class ReportSummary:
+    index: Path
+    pages: list[Path] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    """What could not be drawn (file and reason); the rest of the report is still written."""
+
+
+def page_name(subject: str, sequence: str | None = None) -> str:
+    return f"{subject}__{sequence}.html" if sequence else f"{subject}.html"
+
+
+def build_report(layout: Layout, config: ReportConfig, out: Path, status: StatusTable | None) -> ReportSummary:
+    out = Path(out).absolute()
+    folder = out.parent / f"{out.stem}_files"
+    assets = Assets(folder, config.thumb_px)
+    reports, unreadable = stage_reports(layout)
+    summary = ReportSummary(out)
+    by_subject: dict[str, list[StageReport]] = defaultdict(list)
+    for r in reports:
+        if r.subject:
+            by_subject[r.subject].append(r)
+    subjects = sorted(set(layout.subjects()) | set(by_subject))
+    for s in subjects:
+        _write(folder / page_name(s), _subject_page(layout, s, by_subject[s], assets, config, summary), summary)
+    rel = os.path.relpath(folder, out.parent)
+    _write(out, _index_page(layout, reports, unreadable, status, subjects, rel, assets, config, summary), summary)
+    return summary
+
+
+def _write(path: Path, text: str, summary: ReportSummary) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(path, text, fsync=False)
+    summary.pages.append(path)
+
+
+def _pictures(reports: list[StageReport], layout: Layout, assets: Assets, summary: ReportSummary) -> list[H.Figure]:
+    figures = []
+    for r in reports:
+        for rel in r.pictures:
+            src = layout.absolute(rel)
+            if not src.is_file():
+                summary.problems.append(f"{r.path}: picture {rel} does not exist")
+                continue
+            try:
+                figures.append(assets.picture(src, rel.replace("/", "__"), f"{r.step} {r.label}: {Path(rel).name}"))
+            except OSError as e:
+                summary.problems.append(f"{src}: not a readable picture ({e})")
+    return figures
+
+
+def _step_tables(reports: list[StageReport], config: ReportConfig, links: dict[str, str] | None = None) -> list[str]:
+    by_step: dict[str, list[StageReport]] = defaultdict(list)
+    for r in reports:
+        by_step[r.step].append(r)
+    body = []
+    for step, rs in by_step.items():
+        body += [f"<h3 id=\"step-{H.esc(step)}\">{H.esc(step)}</h3>", H.metric_table(rs, config.max_rows, links),
+                 H.warnings_list(rs)]
+    return body
+
+
+def _status_html(status: StatusTable | None) -> list[str]:
+    if status is None:
+        return ["<p class=\"note\">No DAG status (no steps are known to this root).</p>"]
+    rows = []
+    for step, per in status.counts.items():
+        if not per:
+            rows.append([H.esc(step), "(no items)", *["0"] * len(STATES)])
+        for subject, counts in sorted(per.items()):
+            rows.append([H.esc(step), H.esc(subject)] + [f"<td class=\"{s if counts[s] else ''}\">{counts[s]}</td>"
+                                                        for s in STATES])
+    body = ["<h2>DAG status</h2>", H.table(["step", "subject", *STATES], rows, left=2)]
+    if status.failures:
+        body += ["<h3>Failures</h3>", H.table(["step", "item", "error"], [
+            [H.esc(s), H.esc(i), f"<td class=\"l\"><pre class=\"err\">{H.esc(e.strip())}</pre></td>"]
+            for s, i, e in status.failures[:200]], left=3)]
+    return body
+
+
+def _index_page(layout: Layout, reports: list[StageReport], unreadable: list[Unreadable], status: StatusTable | None,
+                subjects: list[str], rel: str, assets: Assets, config: ReportConfig, summary: ReportSummary) -> str:
+    body = [f"<h1>gsdata report: {H.esc(layout.root.name)}</h1>",
+            f"<p class=\"note\">Root <code>{H.esc(layout.root)}</code>, written {H.esc(now_iso())} by "
+            "<code>gsdata report</code> from the stage reports under reports/.</p>"]
+    body += ["<h2>Subjects</h2><ul>"] + [f"<li><a href=\"{H.esc(rel)}/{H.esc(page_name(s))}\">{H.esc(s)}</a></li>"
+                                         for s in subjects] + ["</ul>"]
+    body += _status_html(status)
+    if unreadable:
+        body += ["<h2>Unreadable reports</h2><ul>"] + [f"<li>{H.esc(u.path)}: {H.esc(u.error)}</li>"
+                                                       for u in unreadable] + ["</ul>"]
+    body.append("<h2>Stage metrics</h2>")
+    body += _step_tables(reports, config) if reports else ["<p class=\"note\">No stage has written a report yet.</p>"]
+    figures = [H.Figure(f"{rel}/{f.thumb}", f"{rel}/{f.full}", f.caption, f.video)
+               for f in _pictures([r for r in reports if not r.subject], layout, assets, summary)]
+    if figures:
+        body += ["<h2>Pictures</h2>"] + [H.figure(f) for f in figures]
+    if summary.problems:
+        body += ["<h2>Not drawn</h2><ul>"] + [f"<li>{H.esc(p)}</li>" for p in summary.problems] + ["</ul>"]
+    return H.page(f"gsdata report {layout.root.name}", body)
+
+
+def _subject_page(layout: Layout, s: str, reports: list[StageReport], assets: Assets, config: ReportConfig,
+                  summary: ReportSummary) -> str:
+    from gsdata.report.sequence import sequence_page
+
+    own = [r for r in reports if not r.sequence]
+    sequences = sorted(set(layout.sequences(s)) | {r.sequence for r in reports if r.sequence})
+    links = {}
+    for q in sequences:
+        page = sequence_page(layout, s, q, [r for r in reports if r.sequence == q], assets, config, summary)
+        _write(assets.folder / page_name(s, q), page, summary)
+        links[f"{s}/{q}"] = page_name(s, q)
+    body = [f"<p><a href=\"../{H.esc(summary.index.name)}\">index</a></p>", f"<h1>Subject {H.esc(s)}</h1>"]
+    rig = layout.rig_file(s)
+    if rig.is_file():
+        try:
+            doc = schema.read(rig, "rig")
+            body.append(f"<p>Rig <b>{H.esc(doc['name'])}</b>: {len(doc['cameras'])} cameras at {doc['fps']} fps.</p>")
+        except GsdataError as e:
+            summary.problems.append(str(e))
+    body += [H.figure(f) for f in _pictures(own, layout, assets, summary)]
+    body += ["<h2>Sequences</h2>", H.table(["sequence", "steps reported", "warnings"], [
+        [f"<a href=\"{H.esc(page_name(s, q))}\">{H.esc(q)}</a>",
+         H.esc(len({r.step for r in reports if r.sequence == q})),
+         H.esc(sum(len(r.warnings) for r in reports if r.sequence == q))] for q in sequences])]
+    body += ["<h2>Subject steps</h2>"] + _step_tables(own, config)
+    console.say(f"gsdata report: subject {s}: {len(sequences)} sequences")
+    return H.page(f"gsdata report {s}", body)

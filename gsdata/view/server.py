@@ -1,0 +1,98 @@
+"""The viser server: builds the scene of a `SequenceScene`, a timeline slider and a play toggle
+that move the mesh, landmarks, splats and every frustum's image to the same frame."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from gsdata.layout import Layout
+from gsdata.pose import quaternion_from_rotation
+from gsdata.view.config import ViewConfig
+from gsdata.view.scene import SequenceScene
+from gsdata.view.splats import posed
+
+
+def _say(text: str) -> None:
+    print(f"gsdata view: {text}", flush=True)
+
+
+class Viewer:
+    """The scene handles on the server side, one per thing shown."""
+
+    def __init__(self, layout: Layout, scene: SequenceScene, config: ViewConfig) -> None:
+        import viser
+
+        self.layout, self.scene, self.config = layout, scene, config
+        self.server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
+        self.server.on_client_connect(lambda client: _say(f"client {client.client_id} connected"))
+        self.frustums = {c.serial: self._frustum(c) for c in scene.cameras}
+        self.mesh = self.landmarks = self.splats = None
+        n = max(scene.n_frames, 1)
+        self.slider = self.server.gui.add_slider("frame", min=0, max=n - 1, step=1, initial_value=0)
+        self.play = self.server.gui.add_checkbox("play", initial_value=False)
+        self.server.gui.add_markdown("\n\n".join([f"**{scene.subject} / {scene.sequence}**", *scene.notes]))
+        self.slider.on_update(lambda _: self.show(int(self.slider.value)))
+        self.show(0)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.config.host}:{self.server.get_port()}"
+
+    def _frustum(self, camera):  # noqa: ANN001, ANN202
+        cam_2_world = np.linalg.inv(camera.world_2_cam)
+        fy = camera.K[1, 1]
+        return self.server.scene.add_camera_frustum(
+            f"/cameras/{camera.serial}", fov=float(2 * np.arctan(camera.height / (2 * fy))),
+            aspect=camera.width / camera.height, scale=self.config.frustum_scale,
+            wxyz=quaternion_from_rotation(cam_2_world[:3, :3]), position=cam_2_world[:3, 3])
+
+    def _image(self, serial: str, frame: int) -> np.ndarray | None:
+        path: Path = self.layout.image(self.scene.subject, self.scene.sequence, serial, frame, self.config.downscale)
+        return np.asarray(Image.open(path).convert("RGB")) if path.is_file() else None
+
+    def show(self, frame: int) -> None:
+        """Every handle to `frame` (re-adding a node under its name replaces it in the client)."""
+        sc, scene = self.server.scene, self.scene
+        with self.server.atomic():
+            for serial, handle in self.frustums.items():
+                image = self._image(serial, frame)
+                if image is not None:
+                    handle.image = image
+            vertices = None
+            if scene.mesh is not None and len(scene.mesh.vertices):
+                row = int(np.clip(np.searchsorted(scene.mesh.frames, frame), 0, len(scene.mesh.frames) - 1))
+                vertices = scene.mesh.vertices[row]
+                self.mesh = sc.add_mesh_simple("/tracked/mesh", vertices, scene.mesh.faces, color=(200, 170, 150))
+            if scene.landmarks is not None and frame < len(scene.landmarks):
+                points = scene.landmarks[frame]
+                points = points[np.isfinite(points).all(axis=1)]
+                self.landmarks = sc.add_point_cloud("/tracked/landmarks", points.astype(np.float32),
+                                                    colors=(255, 40, 40), point_size=0.004)
+            if scene.splats is not None:
+                means, covariances = posed(scene.splats, vertices, None if scene.mesh is None else scene.mesh.faces)
+                self.splats = sc.add_gaussian_splats("/avatar/splats", means, covariances,
+                                                     scene.splats.rgb.astype(np.float32),
+                                                     scene.splats.opacity[:, None].astype(np.float32))
+
+    def summary(self) -> str:
+        s = self.scene
+        mesh = (f"mesh {s.mesh.vertices.shape[1]} vertices x {len(s.mesh.frames)} frames" if self.mesh is not None
+                else "no mesh")
+        lmk = f"{len(s.landmarks[0])} landmarks" if self.landmarks is not None else "no landmarks"
+        splats = f"{len(s.splats.xyz)} splats from {s.splats_file}" if self.splats is not None else "no splats"
+        return f"scene {s.subject}/{s.sequence}: {len(self.frustums)} cameras, {mesh}, {lmk}, {splats}"
+
+    def run(self) -> None:
+        """Play when asked, until Ctrl-C (KeyboardInterrupt is left to the caller)."""
+        fps = self.config.fps or self.scene.fps or 30.0
+        while True:
+            time.sleep(1.0 / fps)
+            if self.play.value and self.scene.n_frames > 1:
+                self.slider.value = (int(self.slider.value) + 1) % self.scene.n_frames
+
+    def stop(self) -> None:
+        self.server.stop()
