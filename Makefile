@@ -13,6 +13,7 @@ ROOT ?= $(OUT)/data
 SUBJECT ?=
 VERSION ?= v1
 PYTEST_ARGS ?=
+FRESH ?=
 
 .PHONY: setup demo test bench train release clean system-deps
 
@@ -31,7 +32,7 @@ $(VENV)/.synced: pyproject.toml uv.lock | $(UV)
 	@touch $@
 
 demo: setup
-	$(VENV)/bin/python -m gsdata.demo --out $(OUT) --cameras $(CAMERAS) --sentences $(SENTENCES)
+	$(VENV)/bin/python -m gsdata.demo --out $(OUT) --cameras $(CAMERAS) --sentences $(SENTENCES) $(if $(FRESH),--fresh)
 
 test: setup
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)

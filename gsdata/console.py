@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import time
 from contextlib import contextmanager
 from typing import Iterator
 
@@ -93,6 +94,8 @@ class Progress:
     def __init__(self) -> None:
         self._bar = None
         self._tasks: dict[str, int] = {}
+        self._counts: dict[str, list[float]] = {}
+        """Without a bar: step -> [done, total, start time], for the lines with an ETA."""
         if not quiet() and rich_output() and stderr().is_terminal:
             from rich.progress import BarColumn, MofNCompleteColumn, Progress as RichProgress, TimeElapsedColumn
 
@@ -103,11 +106,20 @@ class Progress:
         if self._bar is not None:
             self._tasks[name] = self._bar.add_task(name, total=total)
         elif not quiet() and total:
+            self._counts[name] = [0, total, time.monotonic()]
             _line(f"{name}: {total} item(s) to run")
 
     def advance(self, name: str, n: int = 1) -> None:
         if self._bar is not None and name in self._tasks:
             self._bar.advance(self._tasks[name], n)
+        elif name in self._counts:
+            # A log or a pipe (make demo) sees one line per finished batch: done / total and an ETA.
+            count = self._counts[name]
+            count[0] += n
+            done, total, start = int(count[0]), int(count[1]), count[2]
+            elapsed = time.monotonic() - start
+            eta = elapsed / done * (total - done)
+            _line(f"{name}: {done}/{total} done in {elapsed:.0f} s" + (f", ETA {eta:.0f} s" if done < total else ""))
 
     @contextmanager
     def shown(self) -> Iterator[Progress]:

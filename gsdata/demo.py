@@ -5,9 +5,13 @@
     gsdata run all --root OUT/data
     gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
 
-Each command runs as a user would run it. A stage that is not built yet is recorded as
-missing and the flow goes on with what can still run; the report (OUT/report.md and
-OUT/report.json) says which commands ran, what they printed last, and the eval metrics.
+Each command runs as a user would run it, its progress lines streamed to the terminal and kept
+in OUT/logs/. A stage that is not built yet is recorded as missing and the flow goes on with what
+can still run; the report (OUT/report.md and OUT/report.json) says which commands ran, what they
+printed last, and the eval metrics; `gsdata report` then writes OUT/data/reports/index.html.
+
+OUT is reused: a recording made with the same rig settings is kept, and the DAG skips every step
+that is still fresh, so a second demo on an unchanged checkout takes seconds. --fresh starts over.
 """
 
 from __future__ import annotations
@@ -17,9 +21,11 @@ import json
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import IO
 
 from gsdata.dataset import now_iso
 
@@ -44,27 +50,58 @@ def _gsdata() -> str:
     return str(exe) if exe.exists() else "gsdata"
 
 
-def run_command(name: str, argv: list[str], log_dir: Path) -> tuple[CommandResult, str]:
+def _stream(pipe: IO[str], log: IO[str], echo: IO[str] | None, keep: list[str]) -> None:
+    for line in pipe:
+        log.write(line)
+        log.flush()
+        keep.append(line)
+        if echo is not None:
+            echo.write(line)
+            echo.flush()
+
+
+def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) -> tuple[CommandResult, str]:
+    """Run `gsdata ARGV`: its stderr (progress, warnings, summary) goes to the terminal as it comes and to
+    LOG_DIR/NAME.log; its stdout (machine output) to the log only, and is returned."""
     start = time.monotonic()
-    proc = subprocess.run([_gsdata(), *argv], capture_output=True, text=True)
+    out_lines: list[str] = []
+    err_lines: list[str] = []
+    with open(log_dir / f"{name}.log", "w") as log:
+        proc = subprocess.Popen([_gsdata(), *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                bufsize=1)
+        err = threading.Thread(target=_stream, args=(proc.stderr, log, sys.stderr if echo else None, err_lines))
+        err.start()
+        _stream(proc.stdout, log, None, out_lines)
+        err.join()
+        returncode = proc.wait()
     seconds = time.monotonic() - start
-    (log_dir / f"{name}.log").write_text(proc.stdout + proc.stderr)
-    not_built = proc.returncode == NOT_BUILT and "not built yet" in proc.stderr
-    status = "ok" if proc.returncode == 0 else "not built" if not_built else "failed"
-    tail = [line for line in proc.stderr.strip().splitlines() if line.strip()][-5:]
-    return CommandResult(name, ["gsdata", *argv], status, round(seconds, 2), proc.returncode, tail), proc.stdout
+    stderr = "".join(err_lines)
+    not_built = returncode == NOT_BUILT and "not built yet" in stderr
+    status = "ok" if returncode == 0 else "not built" if not_built else "failed"
+    tail = [line for line in stderr.strip().splitlines() if line.strip()][-5:]
+    return CommandResult(name, ["gsdata", *argv], status, round(seconds, 2), returncode, tail), "".join(out_lines)
 
 
-def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str) -> dict:
+def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults: str) -> bool:
+    """Whether OUT already holds a synthetic recording made with these settings (synth-rig.json)."""
+    try:
+        config = json.loads((out / "synth-rig.json").read_text())["config"]
+    except (OSError, ValueError, KeyError):
+        return False
+    wanted = {"cameras": cameras, "sentences": sentences, "seed": seed, "faults": faults}
+    return (out / "recording").is_dir() and all(config.get(k) == v for k, v in wanted.items())
+
+
+def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False) -> dict:
     out = out.absolute()
-    if out.exists():
+    if fresh and out.exists():
         shutil.rmtree(out)
     logs = out / "logs"
-    logs.mkdir(parents=True)
+    logs.mkdir(parents=True, exist_ok=True)
     recording, data, gt = out / "recording", out / "data", out / "ground_truth"
     flow = [
         ("synth-rig", ["synth-rig", str(out), "--cameras", str(cameras), "--sentences", str(sentences),
-                       "--seed", str(seed), "--faults", faults], None),
+                       "--seed", str(seed), "--faults", faults, "--force"], None),
         ("ingest", ["ingest", str(recording), "--root", str(data), "--keep-going"], recording),
         ("run", ["run", "all", "--root", str(data), "--keep-going"], data),
         ("eval", ["eval", "--root", str(data), "--gt", str(gt), "--stage", "all", "--json"], gt),
@@ -76,15 +113,25 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str) -> dic
             results.append(CommandResult(name, ["gsdata", *argv], "skipped",
                                          tail=[f"{needs} does not exist (an earlier command did not make it)"]))
             continue
-        result, stdout = run_command(name, argv, logs)
+        if name == "synth-rig" and recording_matches(out, cameras, sentences, seed, faults):
+            results.append(CommandResult(name, ["gsdata", *argv], "ok", tail=[f"reused {recording} (same settings; "
+                                                                               "make demo FRESH=1 starts over)"]))
+            print(f"gsdata demo: {results[-1].tail[0]}", file=sys.stderr, flush=True)
+            continue
+        print(f"gsdata demo: {' '.join(['gsdata', *argv])}", file=sys.stderr, flush=True)
+        result, stdout = run_command(name, argv, logs, echo=name != "eval")
         results.append(result)
         if name == "eval" and result.status == "ok":
             metrics = json.loads(stdout or "{}")
     pictures = sorted(str(p.relative_to(out)) for p in out.glob("preview/*.png"))
     pictures += sorted(str(p.relative_to(out)) for p in data.glob("reports/*/*.png")) if data.exists() else []
+    html = None
+    if data.exists():
+        result, stdout = run_command("report", ["report", str(data)], logs)
+        html = stdout.strip() if result.status == "ok" else None
     report = {"created": now_iso(), "out": str(out),
               "commands": [asdict(r) for r in results], "eval": metrics, "pictures": pictures,
-              "missing": [r.name for r in results if r.status in ("not built", "skipped")]}
+              "missing": [r.name for r in results if r.status in ("not built", "skipped")], "html": html}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(render_markdown(report))
     return report
@@ -104,6 +151,8 @@ def render_markdown(report: dict) -> str:
         lines.append("No stage could be evaluated yet.")
     if report["missing"]:
         lines += ["", "Not run (not built yet, or their input is missing): " + ", ".join(report["missing"])]
+    if report.get("html"):
+        lines += ["", f"The HTML report: [{report['html']}]({report['html']})"]
     if report["pictures"]:
         lines += ["", "## Pictures", ""]
         lines += [f"![{Path(p).stem}]({p})" for p in report["pictures"]]
@@ -113,17 +162,20 @@ def render_markdown(report: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m gsdata.demo", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (replaced)")
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (reused: fresh steps are skipped)")
+    p.add_argument("--fresh", action="store_true", help="delete the output folder first and start over")
     p.add_argument("--cameras", type=int, default=8, help="cameras of the synthetic rig (the paper's: 16)")
     p.add_argument("--sentences", type=int, default=3, help="TIMIT sentences spoken (the paper's demo: 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the synthetic rig")
     p.add_argument("--faults", default="all", help="faults to inject ('all', 'none' or a list)")
     args = p.parse_args(argv)
-    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults)
+    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh)
     ran = [c["name"] for c in report["commands"] if c["status"] == "ok"]
     failed = [c["name"] for c in report["commands"] if c["status"] == "failed"]
     print(f"gsdata demo: ran {', '.join(ran) or 'nothing'}; missing {', '.join(report['missing']) or 'nothing'}"
           f"{'; FAILED ' + ', '.join(failed) if failed else ''}; report: {args.out / 'report.md'}", file=sys.stderr)
+    if report["html"]:
+        print(f"gsdata demo: the HTML report: {report['html']}", file=sys.stderr)
     return 1 if failed else 0
 
 

@@ -3,13 +3,15 @@
 #   required: libusb-1.0-0 (open3d and pyusb load it at import time)
 #   optional: slurm-wlm, munge (the Slurm executor tests start a local cluster;
 #             without them those tests skip)
+#             chromium, chromium-driver (the report and viewer tests drive headless Chromium
+#             with selenium; without them those tests skip)
 # Safe to run repeatedly: dpkg-query is asked first and apt is only touched for what is
 # missing, so a second run is fast and works offline.
 # Exit status: non-zero only when a required package is missing and could not be installed.
 set -euo pipefail
 
 readonly REQUIRED=(libusb-1.0-0)
-readonly OPTIONAL=(slurm-wlm munge)
+readonly OPTIONAL=(slurm-wlm munge chromium chromium-driver)
 
 log() { printf 'install-system-deps: %s\n' "$*" >&2; }
 
@@ -55,7 +57,7 @@ fi
 
 if [[ -n $cannot ]]; then
   if [[ ${#missing_optional[@]} -gt 0 ]]; then
-    log "note: the Slurm tests will be skipped; to run them install: ${missing_optional[*]}"
+    log "note: the Slurm or browser tests will be skipped; to run them install: ${missing_optional[*]}"
   fi
   if [[ ${#missing_required[@]} -gt 0 ]]; then
     log "cannot install ($cannot); please install: ${missing_required[*]}"
@@ -80,11 +82,11 @@ if [[ ${#missing_required[@]} -gt 0 ]]; then
 fi
 
 if [[ ${#missing_optional[@]} -gt 0 ]]; then
-  # --no-install-recommends keeps slurm-wlm from pulling in mail and X11 extras.
+  # --no-install-recommends keeps slurm-wlm from pulling in mail and X11 extras (and chromium lean).
   quiet_apt install -y --no-install-recommends "${missing_optional[@]}" || true
   still=$(missing_of "${missing_optional[@]}" | tr '\n' ' ')
   if [[ -n $still ]]; then
-    log "note: could not install $still; the Slurm tests will be skipped"
+    log "note: could not install $still; the Slurm or browser tests will be skipped"
   fi
 fi
 

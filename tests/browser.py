@@ -1,0 +1,34 @@
+"""Headless Chromium through selenium for the report and viewer tests (Debian's chromium and
+chromium-driver, installed by scripts/install-system-deps.sh)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = ("chromium", "chromium-browser")
+
+
+def chrome(width: int = 1280, height: int = 1600):  # noqa: ANN201 - selenium WebDriver
+    """A headless Chromium driver, or a skip that says what to install."""
+    driver_exe = shutil.which("chromedriver")
+    browser = next((b for b in map(shutil.which, CHROMIUM) if b), None)
+    if driver_exe is None or browser is None:
+        pytest.skip("headless Chromium is not installed (apt-get install chromium chromium-driver; "
+                    "scripts/install-system-deps.sh does it as root)")
+    from selenium import webdriver
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = browser
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", f"--window-size={width},{height}",
+                "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--autoplay-policy=no-user-gesture-required"):
+        options.add_argument(arg)
+    return webdriver.Chrome(service=webdriver.ChromeService(driver_exe), options=options)
+
+
+def screenshot(driver, path: Path) -> Path:  # noqa: ANN001
+    driver.save_screenshot(str(path))
+    print(f"screenshot: {path}")
+    return path

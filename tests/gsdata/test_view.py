@@ -1,0 +1,118 @@
+"""`gsdata view`: the viser scene of the demo's sequence (cameras, mesh) in headless Chromium, stopped by
+Ctrl-C; the 3DGS PLY reader and the binding-frame pose of splats."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from browser import chrome, screenshot
+
+from gsdata.layout import Layout
+from gsdata.report.records import read_cameras, read_meta
+from gsdata.view.splats import face_frames, posed, read_splats
+
+START_S = 120
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _lines(proc: subprocess.Popen) -> queue.Queue:
+    q: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [q.put(line) for line in proc.stdout], daemon=True).start()
+    return q
+
+
+def _wait_for(q: queue.Queue, text: str, seen: list[str]) -> str:
+    deadline = time.monotonic() + START_S
+    while time.monotonic() < deadline:
+        try:
+            line = q.get(timeout=1)
+        except queue.Empty:
+            continue
+        seen.append(line)
+        if text in line:
+            return line
+    raise AssertionError(f"no {text!r} in {seen}")
+
+
+def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: Path):
+    root = demo_run / "data"
+    layout = Layout(root)
+    meta = read_meta(layout.sequence_meta("S1", "SA1"))
+    cameras = [c for c in read_cameras(layout.cameras_file("S1")) if c.serial in meta.cameras]
+    port = _free_port()
+    exe = Path(sys.executable).with_name("gsdata")
+    proc = subprocess.Popen([str(exe), "view", str(root), "--port", str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+    seen: list[str] = []
+    try:
+        lines = _lines(proc)
+        scene = _wait_for(lines, "scene S1/SA1", seen)
+        url = _wait_for(lines, "open http://127.0.0.1:", seen).split("open ")[1].split(" ")[0]
+        assert url == f"http://127.0.0.1:{port}"
+        assert f"{len(cameras)} cameras" in scene and f"x {meta.n_frames} frames" in scene, scene
+        driver = chrome(1280, 800)
+        try:
+            driver.get(url)
+            _wait_for(lines, "client 0 connected", seen)
+            deadline = time.monotonic() + 60
+            webgl = False
+            while not webgl and time.monotonic() < deadline:
+                webgl = driver.execute_script(
+                    "const c = document.querySelector('canvas');"
+                    "return !!c && c.width > 0 && !!(c.getContext('webgl2') || c.getContext('webgl'))")
+                time.sleep(0.5)
+            assert webgl, "the viewer page has no WebGL canvas"
+            time.sleep(3)
+            screenshot(driver, tmp_path / "view_demo.png")
+        finally:
+            driver.quit()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0, seen
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _write_ply(path: Path, xyz: np.ndarray, binding: np.ndarray, log_scale: float) -> None:
+    from plyfile import PlyData, PlyElement
+
+    names = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2",
+             "rot_0", "rot_1", "rot_2", "rot_3"]
+    rows = np.zeros(len(xyz), dtype=[(n, "f4") for n in names] + [("binding_0", "i4")])
+    for i, n in enumerate("xyz"):
+        rows[n] = xyz[:, i]
+    rows["scale_0"] = rows["scale_1"] = rows["scale_2"] = log_scale
+    rows["rot_0"] = 1.0
+    rows["binding_0"] = binding
+    PlyData([PlyElement.describe(rows, "vertex")]).write(str(path))
+
+
+def test_splats_ride_on_their_faces(tmp_path: Path):
+    # Face 0: a right triangle with legs of 2 in the z = 0 plane, shifted by x + 1: k = 2, centroid (5/3, 2/3, 0).
+    vertices = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [5, 5, 5]], float) + [1, 0, 0]
+    faces = np.array([[0, 1, 2], [1, 3, 2]])
+    R, k, T = face_frames(vertices, faces)
+    assert np.allclose(R[0] @ R[0].T, np.eye(3)) and np.isclose(k[0], 2.0)
+    assert np.allclose(T[0], [1 + 2 / 3, 2 / 3, 0])
+    _write_ply(tmp_path / "point_cloud.ply", np.array([[0.0, 0, 0], [0.5, 0, 0]]), np.array([0, 0]), np.log(0.1))
+    splats = read_splats(tmp_path / "point_cloud.ply")
+    means, cov = posed(splats, vertices, faces)
+    assert np.allclose(means[0], T[0]) and np.allclose(means[1], T[0] + 2 * 0.5 * R[0][:, 0])
+    assert np.allclose(cov[0], np.eye(3) * (2 * 0.1) ** 2, atol=1e-6)
+    # moving the mesh moves the splats with it
+    moved, _ = posed(splats, vertices + [0, 0, 1], faces)
+    assert np.allclose(moved - means, [0, 0, 1], atol=1e-6)
