@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 from gsdata import console
@@ -26,6 +27,8 @@ def _command(args: argparse.Namespace, config: ViewConfig) -> int:
     scene = load_scene(layout, subject, sequence)
     for note in scene.notes:
         console.say(f"gsdata view: {note}")
+    # Ctrl-C must stop the server even when started where SIGINT was ignored (a background job).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     viewer = Viewer(layout, scene, config)
     _say(viewer.summary())
     _say(f"open {viewer.url} (Ctrl-C stops)")

@@ -72,10 +72,11 @@ def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: P
             webgl = False
             while not webgl and time.monotonic() < deadline:
                 webgl = driver.execute_script(
-                    "const c = document.querySelector('canvas');"
-                    "return !!c && c.width > 0 && !!(c.getContext('webgl2') || c.getContext('webgl'))")
+                    "return [...document.querySelectorAll('canvas')].some("
+                    "c => c.width > 0 && !!(c.getContext('webgl2') || c.getContext('webgl')))")
                 time.sleep(0.5)
             assert webgl, "the viewer page has no WebGL canvas"
+            assert "Connected" in driver.execute_script("return document.body.textContent")  # viser's status
             time.sleep(3)
             screenshot(driver, tmp_path / "view_demo.png")
         finally:
