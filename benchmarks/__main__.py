@@ -12,6 +12,7 @@ BENCHMARKS = {
     "ingest": "benchmarks.bench_ingest",
     "align": "benchmarks.bench_align",
     "track": "benchmarks.bench_track",
+    "report": "benchmarks.bench_report",
 }
 
 
