@@ -52,6 +52,9 @@ def test_tracking_files_have_the_nersemble_and_gaussianavatars_keys(layout: Layo
                 assert param[key].shape == shape
             assert param["static_offset"].shape[0] == 1 and param["static_offset"].shape[2] == 3
         assert set(manifest["qa"]) >= {"flagged_frames", "lmk_reproj_px_mean", "silhouette_iou_mean"}
+        with np.load(layout.tracking_mesh(s, q)) as mesh:  # the posed mesh viewers read
+            assert mesh["vertices"].shape[0] == T and mesh["vertices"].shape[2] == 3
+            assert mesh["faces"].max() < mesh["vertices"].shape[1] and (mesh["frames"] == npz_frames(layout, s, q)).all()
         report = schema.read(layout.report("track", s, q), "stage-report")
         assert report["metrics"]["silhouette_iou_mean"] > 0.9, report["metrics"]
         assert any("synthetic FLAME-format" in w for w in report["warnings"])
@@ -120,3 +123,8 @@ def test_jaw_contour_weight_scales_only_the_contour_points(layout: Layout) -> No
     assert full.lmk2d_weight[:, :, :JAW_CONTOUR].sum() > 0
     assert np.allclose(half.lmk2d_weight[:, :, :JAW_CONTOUR], 0.5 * full.lmk2d_weight[:, :, :JAW_CONTOUR])
     assert np.array_equal(half.lmk2d_weight[:, :, JAW_CONTOUR:], full.lmk2d_weight[:, :, JAW_CONTOUR:])
+
+
+def npz_frames(layout: Layout, s: str, q: str) -> np.ndarray:
+    with np.load(layout.tracking_npz(s, q)) as npz:
+        return npz["frames"]
