@@ -30,6 +30,7 @@ class Viewer:
         self.server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
         self.server.on_client_connect(lambda client: _say(f"client {client.client_id} connected"))
         self.frustums = {c.serial: self._frustum(c) for c in scene.cameras}
+        self._aim()
         self.mesh = self.landmarks = self.splats = None
         n = max(scene.n_frames, 1)
         self.slider = self.server.gui.add_slider("frame", min=0, max=n - 1, step=1, initial_value=0)
@@ -42,12 +43,28 @@ class Viewer:
     def url(self) -> str:
         return f"http://{self.config.host}:{self.server.get_port()}"
 
+    def _aim(self) -> None:
+        """World up from the cameras' (OpenCV: y down) axes; the first view from behind the rig, at its target."""
+        cams = self.scene.cameras
+        if not cams:
+            return
+        up = -np.mean([c.world_2_cam[1, :3] for c in cams], axis=0)
+        up /= max(float(np.linalg.norm(up)), 1e-9)
+        centres = np.array([c.centre for c in cams])
+        target = (self.scene.mesh.vertices[0].mean(axis=0) if self.scene.mesh is not None
+                  else np.zeros(3))
+        self.server.scene.set_up_direction(tuple(float(x) for x in up))
+        camera = self.server.initial_camera
+        camera.up = tuple(float(x) for x in up)
+        camera.look_at = tuple(float(x) for x in target)
+        camera.position = tuple(float(x) for x in target + 1.8 * (centres.mean(axis=0) - target) + 0.3 * up)
+
     def _frustum(self, camera):  # noqa: ANN001, ANN202
         cam_2_world = np.linalg.inv(camera.world_2_cam)
         fy = camera.K[1, 1]
         return self.server.scene.add_camera_frustum(
             f"/cameras/{camera.serial}", fov=float(2 * np.arctan(camera.height / (2 * fy))),
-            aspect=camera.width / camera.height, scale=self.config.frustum_scale,
+            aspect=camera.width / camera.height, scale=self.config.frustum_scale, thickness=self.config.frustum_scale / 40,
             wxyz=quaternion_from_rotation(cam_2_world[:3, :3]), position=cam_2_world[:3, 3])
 
     def _image(self, serial: str, frame: int) -> np.ndarray | None:
