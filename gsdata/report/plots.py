@@ -32,6 +32,18 @@ def read_wav(path: Path) -> tuple[int, np.ndarray]:
     return int(rate), data.reshape(len(data), -1).astype(np.float32)
 
 
+def wav_seconds(path: Path) -> float:
+    """Duration of a WAV file from its header."""
+    import wave
+
+    try:
+        with wave.open(str(path)) as w:
+            return w.getnframes() / w.getframerate()
+    except wave.Error:  # float WAV (format 3), which the wave module refuses
+        rate, data = read_wav(path)
+        return len(data) / rate
+
+
 def _envelope(x: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Min and max of `x` over `bins` equal chunks: a waveform drawn at screen resolution."""
     n = len(x) // bins * bins

@@ -98,6 +98,7 @@ class FrameIssue:
 class SequenceMeta:
     """The fields of meta.json the report draws: sync fit, frames, audio channels, issues."""
 
+    path: Path
     text: str
     fps: float
     n_frames: int
@@ -115,7 +116,7 @@ def read_meta(path: Path) -> SequenceMeta:
     audio, sync = doc["audio"], doc.get("sync") or {}
     issues = [FrameIssue(camera, int(i["frame"]), i["kind"])
               for camera, f in sorted(doc.get("frames", {}).items()) for i in f.get("issues", [])]
-    return SequenceMeta(doc.get("text", ""), float(doc["fps"]), int(doc["n_frames"]), list(doc["cameras"]),
+    return SequenceMeta(Path(path), doc.get("text", ""), float(doc["fps"]), int(doc["n_frames"]), list(doc["cameras"]),
                         int(audio["sample_rate"]), int(audio["speech_channel"]), int(audio["sync_channel"]),
                         sync.get("offset_s"), sync.get("drift_ppm"), issues)
 

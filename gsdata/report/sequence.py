@@ -49,13 +49,18 @@ def sequence_page(layout: Layout, s: str, q: str, reports: list[StageReport], as
         if wav.is_file():
             part("Audio-video sync", wav, lambda: _sync(assets, meta, wav, key))
         frames = sheet_frames(meta.n_frames, config.sheet_frames)
+        mattes = [layout.mattes_dir(s, q, c) for c in meta.cameras]
         part("Mattes", layout.sequence_dir(s, q) / "mattes",
-             lambda: _sheet(assets, matte_sheet(layout, s, q, meta.cameras, frames, config.sheet_tile_px),
-                            f"{key}__mattes.png", f"mattes of frames {frames} (rows: {', '.join(meta.cameras)})"))
+             lambda: _sheet(assets, lambda: matte_sheet(layout, s, q, meta.cameras, frames, config.sheet_tile_px),
+                            f"{key}__mattes.png", f"mattes of frames {frames} (rows: {', '.join(meta.cameras)})",
+                            [meta_path, *mattes]))
         widths = _widths(layout, s)
+        marks = [layout.landmarks_2d(s, q, c) for c in meta.cameras]
         part("Landmarks", layout.sequence_dir(s, q) / "landmarks",
-             lambda: _sheet(assets, landmark_sheet(layout, s, q, meta.cameras, frames, widths, config.sheet_tile_px),
-                            f"{key}__landmarks.png", f"2D landmarks of frames {frames}; red border: no detection"))
+             lambda: _sheet(assets, lambda: landmark_sheet(layout, s, q, meta.cameras, frames, widths,
+                                                           config.sheet_tile_px),
+                            f"{key}__landmarks.png", f"2D landmarks of frames {frames}; red border: no detection",
+                            [meta_path, *marks]))
     alignment, speech = layout.alignment_file(s, q), layout.audio_speech(s, q)
     if alignment.is_file() and speech.is_file():
         part("Words", alignment, lambda: _words(assets, alignment, speech, key))
@@ -71,18 +76,35 @@ def sequence_page(layout: Layout, s: str, q: str, reports: list[StageReport], as
     return H.page(f"gsdata report {s}/{q}", body, script=True)
 
 
+def _fresh(out: Path, *inputs: Path) -> bool:
+    """Whether a picture made earlier is newer than everything it was drawn from (a second report of an
+    unchanged root redraws nothing)."""
+    try:
+        return out.is_file() and out.stat().st_mtime >= max(p.stat().st_mtime for p in inputs if p.exists())
+    except ValueError:
+        return False
+
+
 def _widths(layout: Layout, s: str) -> dict[str, int]:
     rig = layout.rig_file(s)
     return {c.serial: c.width for c in read_rig(rig).cameras} if rig.is_file() else {}
 
 
-def _sheet(assets: Assets, image, name: str, caption: str) -> list[str]:  # noqa: ANN001
+def _sheet(assets: Assets, draw, name: str, caption: str, inputs: list[Path]) -> list[str]:  # noqa: ANN001
+    """A contact sheet (drawn again only when one of `inputs` changed); none when nothing exists to draw."""
+    if not any(p.exists() for p in inputs[1:]):
+        return []
+    made = assets.path(f"made/{name}")
+    if _fresh(made, *inputs):
+        return [H.figure(assets.picture(made, name, caption))]
+    image = draw()
     return [] if image is None else [H.figure(assets.image(image, name, caption))]
 
 
 def _sync(assets: Assets, meta: SequenceMeta, wav: Path, key: str) -> list[str]:
     path = assets.path(f"made/{key}__sync.png")
-    plots.sync_plot(path, meta, wav)
+    if not _fresh(path, wav, meta.path):
+        plots.sync_plot(path, meta, wav)
     issues = ", ".join(f"{i.camera} frame {i.frame} {i.kind}" for i in meta.issues) or "none"
     return [H.figure(assets.picture(path, f"{key}__sync.png", "speech and trigger channels; green: fitted video "
                                     "start and end; red: dropped frames, orange: corrupt frames")),
@@ -91,10 +113,13 @@ def _sync(assets: Assets, meta: SequenceMeta, wav: Path, key: str) -> list[str]:
 
 def _words(assets: Assets, alignment: Path, speech: Path, key: str) -> list[str]:
     words = read_words(alignment)
-    path = assets.path(f"made/{key}__words.png")
-    duration = plots.words_plot(path, speech, words)
-    rate, samples = plots.read_wav(speech)
-    audio = assets.audio(rate, samples[:, 0], f"{key}.wav")
+    path, audio = assets.path(f"made/{key}__words.png"), f"audio/{key}.wav"
+    if _fresh(path, alignment, speech) and _fresh(assets.path(audio), speech):
+        duration = plots.wav_seconds(speech)
+    else:
+        duration = plots.words_plot(path, speech, words)
+        rate, samples = plots.read_wav(speech)
+        assets.audio(rate, samples[:, 0], f"{key}.wav")
     fig = assets.picture(path, f"{key}__words.png", "words")
     return [H.word_player(fig.full, audio, duration, words, key),
             "<p class=\"note\">Play, or click a word to hear it; the word being spoken is highlighted.</p>"]
@@ -112,6 +137,7 @@ def _qa(assets: Assets, layout: Layout, s: str, q: str, track: StageReport, key:
     if manifest.is_file():
         flagged = list(schema.read(manifest, "tracking-manifest").get("qa", {}).get("flagged_frames", []))
     path = assets.path(f"made/{key}__qa.png")
-    plots.qa_plot(path, track.details["per_frame"], flagged)
+    if not _fresh(path, track.path, manifest):
+        plots.qa_plot(path, track.details["per_frame"], flagged)
     return [H.figure(assets.picture(path, f"{key}__qa.png", f"per-frame tracking QA; frames failing a threshold: "
                                     f"{flagged or 'none'}"))]
