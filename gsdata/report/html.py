@@ -13,6 +13,7 @@ CSS = """
 body{font:14px/1.4 system-ui,sans-serif;margin:1.5em auto;max-width:1200px;padding:0 1em;color:#222}
 h1,h2,h3{font-weight:600} table{border-collapse:collapse;margin:.5em 0 1.2em;font-size:13px}
 td,th{border:1px solid #ccc;padding:2px 6px;text-align:right} th{background:#eee}
+table{display:block;overflow-x:auto;max-width:100%}
 td.l,th.l{text-align:left} .fresh{background:#dff0d8} .stale{background:#fcf8e3}
 .missing{background:#eee} .failed,.st-failed{background:#f2dede} .st-warning{background:#fcf8e3}
 figure{display:inline-block;margin:.4em;vertical-align:top} figcaption{font-size:12px;color:#555;max-width:640px}
