@@ -8,6 +8,7 @@ import os
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from gsdata import atomic, console, schema
 from gsdata.dataset import now_iso
@@ -71,7 +72,8 @@ def _pictures(reports: list[StageReport], layout: Layout, assets: Assets, summar
     return figures
 
 
-def _step_tables(reports: list[StageReport], config: ReportConfig, links: dict[str, str] | None = None) -> list[str]:
+def _step_tables(reports: list[StageReport], config: ReportConfig,
+                 links: Callable[[StageReport], str | None] | None = None) -> list[str]:
     by_step: dict[str, list[StageReport]] = defaultdict(list)
     for r in reports:
         by_step[r.step].append(r)
@@ -112,7 +114,7 @@ def _index_page(layout: Layout, reports: list[StageReport], unreadable: list[Unr
         body += ["<h2>Unreadable reports</h2><ul>"] + [f"<li>{H.esc(u.path)}: {H.esc(u.error)}</li>"
                                                        for u in unreadable] + ["</ul>"]
     body.append("<h2>Stage metrics</h2>")
-    body += _step_tables(reports, config) if reports else ["<p class=\"note\">No stage has written a report yet.</p>"]
+    body += _step_tables(reports, config, lambda r: f"{rel}/{page_name(r.subject, r.sequence)}" if r.subject else None) if reports else ["<p class=\"note\">No stage has written a report yet.</p>"]
     figures = [H.Figure(f"{rel}/{f.thumb}", f"{rel}/{f.full}", f.caption, f.video)
                for f in _pictures([r for r in reports if not r.subject], layout, assets, summary)]
     if figures:
@@ -128,11 +130,9 @@ def _subject_page(layout: Layout, s: str, reports: list[StageReport], assets: As
 
     own = [r for r in reports if not r.sequence]
     sequences = sorted(set(layout.sequences(s)) | {r.sequence for r in reports if r.sequence})
-    links = {}
     for q in sequences:
         page = sequence_page(layout, s, q, [r for r in reports if r.sequence == q], assets, config, summary)
         _write(assets.folder / page_name(s, q), page, summary)
-        links[f"{s}/{q}"] = page_name(s, q)
     body = [f"<p><a href=\"../{H.esc(summary.index.name)}\">index</a></p>", f"<h1>Subject {H.esc(s)}</h1>"]
     rig = layout.rig_file(s)
     if rig.is_file():
@@ -147,5 +147,7 @@ def _subject_page(layout: Layout, s: str, reports: list[StageReport], assets: As
          H.esc(len({r.step for r in reports if r.sequence == q})),
          H.esc(sum(len(r.warnings) for r in reports if r.sequence == q))] for q in sequences])]
     body += ["<h2>Subject steps</h2>"] + _step_tables(own, config)
+    body += ["<h2>Sequence steps</h2>"] + _step_tables([r for r in reports if r.sequence], config,
+                                                       lambda r: page_name(s, r.sequence))
     console.say(f"gsdata report: subject {s}: {len(sequences)} sequences")
     return H.page(f"gsdata report {s}", body)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import html
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 from gsdata.report.records import StageReport, Word
 
@@ -63,13 +64,14 @@ def table(header: list[str], rows: list[list[str]], left: int = 1) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def metric_table(reports: list[StageReport], max_rows: int, link: dict[str, str] | None = None) -> str:
-    """One row per item: status, seconds, every metric (a cell carries its raw value in data-value)."""
+def metric_table(reports: list[StageReport], max_rows: int, link: Callable[[StageReport], str | None] | None = None) -> str:
+    """One row per item (its label linked to `link(report)` when given): status, seconds, every metric
+    (a cell carries its raw value in data-value)."""
     names: list[str] = list(dict.fromkeys(k for r in reports for k in r.metrics))
     rows = []
     for r in reports[:max_rows]:
         label = esc(r.label)
-        href = (link or {}).get(r.label)
+        href = link(r) if link is not None else None
         cells = [f"<a href=\"{esc(href)}\">{label}</a>" if href else label,
                  f"<td class=\"st-{esc(r.status)}\">{esc(r.status)}</td>", f"{r.duration_s:.1f}"]
         cells += [f"<td data-metric=\"{esc(k)}\" data-value=\"{esc(r.metrics.get(k))}\">"
