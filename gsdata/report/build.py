@@ -6,9 +6,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from gsdata import atomic, console, schema
 from gsdata.dataset import now_iso
@@ -18,15 +16,8 @@ from gsdata.report import html as H
 from gsdata.report.assets import Assets
 from gsdata.report.config import ReportConfig
 from gsdata.report.records import StageReport, Unreadable, stage_reports
+from gsdata.report.sections import ReportSummary, pictures, step_tables
 from gsdata.status import STATES, StatusTable
-
-
-@dataclass
-class ReportSummary:
-    index: Path
-    pages: list[Path] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)
-    """What could not be drawn (file and reason); the rest of the report is still written."""
 
 
 def page_name(subject: str, sequence: str | None = None) -> str:
@@ -55,33 +46,6 @@ def _write(path: Path, text: str, summary: ReportSummary) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic.write_text(path, text, fsync=False)
     summary.pages.append(path)
-
-
-def _pictures(reports: list[StageReport], layout: Layout, assets: Assets, summary: ReportSummary) -> list[H.Figure]:
-    figures = []
-    for r in reports:
-        for rel in r.pictures:
-            src = layout.absolute(rel)
-            if not src.is_file():
-                summary.problems.append(f"{r.path}: picture {rel} does not exist")
-                continue
-            try:
-                figures.append(assets.picture(src, rel.replace("/", "__"), f"{r.step} {r.label}: {Path(rel).name}"))
-            except OSError as e:
-                summary.problems.append(f"{src}: not a readable picture ({e})")
-    return figures
-
-
-def _step_tables(reports: list[StageReport], config: ReportConfig,
-                 links: Callable[[StageReport], str | None] | None = None) -> list[str]:
-    by_step: dict[str, list[StageReport]] = defaultdict(list)
-    for r in reports:
-        by_step[r.step].append(r)
-    body = []
-    for step, rs in by_step.items():
-        body += [f"<h3 id=\"step-{H.esc(step)}\">{H.esc(step)}</h3>", H.metric_table(rs, config.max_rows, links),
-                 H.warnings_list(rs)]
-    return body
 
 
 def _status_html(status: StatusTable | None) -> list[str]:
@@ -114,9 +78,9 @@ def _index_page(layout: Layout, reports: list[StageReport], unreadable: list[Unr
         body += ["<h2>Unreadable reports</h2><ul>"] + [f"<li>{H.esc(u.path)}: {H.esc(u.error)}</li>"
                                                        for u in unreadable] + ["</ul>"]
     body.append("<h2>Stage metrics</h2>")
-    body += _step_tables(reports, config, lambda r: f"{rel}/{page_name(r.subject, r.sequence)}" if r.subject else None) if reports else ["<p class=\"note\">No stage has written a report yet.</p>"]
+    body += step_tables(reports, config, lambda r: f"{rel}/{page_name(r.subject, r.sequence)}" if r.subject else None) if reports else ["<p class=\"note\">No stage has written a report yet.</p>"]
     figures = [H.Figure(f"{rel}/{f.thumb}", f"{rel}/{f.full}", f.caption, f.video)
-               for f in _pictures([r for r in reports if not r.subject], layout, assets, summary)]
+               for f in pictures([r for r in reports if not r.subject], layout, assets, summary)]
     if figures:
         body += ["<h2>Pictures</h2>"] + [H.figure(f) for f in figures]
     if summary.problems:
@@ -141,13 +105,13 @@ def _subject_page(layout: Layout, s: str, reports: list[StageReport], assets: As
             body.append(f"<p>Rig <b>{H.esc(doc['name'])}</b>: {len(doc['cameras'])} cameras at {doc['fps']} fps.</p>")
         except GsdataError as e:
             summary.problems.append(str(e))
-    body += [H.figure(f) for f in _pictures(own, layout, assets, summary)]
+    body += [H.figure(f) for f in pictures(own, layout, assets, summary)]
     body += ["<h2>Sequences</h2>", H.table(["sequence", "steps reported", "warnings"], [
         [f"<a href=\"{H.esc(page_name(s, q))}\">{H.esc(q)}</a>",
          H.esc(len({r.step for r in reports if r.sequence == q})),
          H.esc(sum(len(r.warnings) for r in reports if r.sequence == q))] for q in sequences])]
-    body += ["<h2>Subject steps</h2>"] + _step_tables(own, config)
-    body += ["<h2>Sequence steps</h2>"] + _step_tables([r for r in reports if r.sequence], config,
+    body += ["<h2>Subject steps</h2>"] + step_tables(own, config)
+    body += ["<h2>Sequence steps</h2>"] + step_tables([r for r in reports if r.sequence], config,
                                                        lambda r: page_name(s, r.sequence))
     console.say(f"gsdata report: subject {s}: {len(sequences)} sequences")
     return H.page(f"gsdata report {s}", body)

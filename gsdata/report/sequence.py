@@ -14,6 +14,7 @@ from gsdata.report import plots
 from gsdata.report.assets import Assets
 from gsdata.report.config import ReportConfig
 from gsdata.report.records import SequenceMeta, StageReport, read_meta, read_words
+from gsdata.report.sections import ReportSummary, pictures, step_tables
 from gsdata.report.sheets import landmark_sheet, matte_sheet, sheet_frames
 from gsdata.rig import read_rig
 
@@ -21,7 +22,7 @@ PROBLEMS = (GsdataError, OSError, ValueError, KeyError)
 
 
 def sequence_page(layout: Layout, s: str, q: str, reports: list[StageReport], assets: Assets, config: ReportConfig,
-                  summary) -> str:  # noqa: ANN001  (build.ReportSummary; imported there)
+                  summary: ReportSummary) -> str:
     key = f"{s}__{q}"
     body = [f"<p><a href=\"../{H.esc(summary.index.name)}\">index</a> / <a href=\"{H.esc(s)}.html\">{H.esc(s)}</a></p>",
             f"<h1>{H.esc(s)} / {H.esc(q)}</h1>"]
@@ -64,15 +65,13 @@ def sequence_page(layout: Layout, s: str, q: str, reports: list[StageReport], as
     alignment, speech = layout.alignment_file(s, q), layout.audio_speech(s, q)
     if alignment.is_file() and speech.is_file():
         part("Words", alignment, lambda: _words(assets, alignment, speech, key))
-    figures = [H.figure(f) for f in _report_pictures(layout, reports, assets, summary)]
+    figures = [H.figure(f) for f in pictures(reports, layout, assets, summary)]
     if figures:
         body += ["<h2>Step pictures</h2>", *figures]
     track = [r for r in reports if r.step == "track"]
     if track and track[0].details.get("per_frame"):
         part("Tracking QA per frame", track[0].path, lambda: _qa(assets, layout, s, q, track[0], key))
-    from gsdata.report.build import _step_tables
-
-    body += ["<h2>Steps</h2>"] + _step_tables(reports, config)
+    body += ["<h2>Steps</h2>"] + step_tables(reports, config)
     return H.page(f"gsdata report {s}/{q}", body, script=True)
 
 
@@ -123,12 +122,6 @@ def _words(assets: Assets, alignment: Path, speech: Path, key: str) -> list[str]
     fig = assets.picture(path, f"{key}__words.png", "words")
     return [H.word_player(fig.full, audio, duration, words, key),
             "<p class=\"note\">Play, or click a word to hear it; the word being spoken is highlighted.</p>"]
-
-
-def _report_pictures(layout: Layout, reports: list[StageReport], assets: Assets, summary) -> list[H.Figure]:  # noqa: ANN001
-    from gsdata.report.build import _pictures
-
-    return _pictures(reports, layout, assets, summary)
 
 
 def _qa(assets: Assets, layout: Layout, s: str, q: str, track: StageReport, key: str) -> list[str]:
