@@ -48,8 +48,10 @@ def matte_sheet(layout: Layout, s: str, q: str, cameras: list[str], frames: list
             if image is None or not path.is_file():
                 row.append(None)
                 continue
-            alpha = np.asarray(Image.open(path).convert("F").resize(image.size), np.float32)
-            alpha = alpha / (65535.0 if alpha.max() > 255 else 255.0)
+            with Image.open(path) as matte:
+                full = 65535.0 if matte.mode.startswith("I") else 255.0
+                alpha = np.asarray(matte.convert("F").resize(image.size, Image.BILINEAR), np.float32)
+            alpha = np.clip(alpha / full, 0, 1)
             rgb = np.asarray(image, np.float32)
             shown = rgb * (0.25 + 0.75 * alpha[..., None]) + np.array([0, 60, 0]) * (1 - alpha[..., None])
             row.append(Image.fromarray(np.clip(shown, 0, 255).astype(np.uint8)))

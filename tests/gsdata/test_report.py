@@ -123,3 +123,22 @@ def test_a_broken_stage_report_is_named_and_the_rest_is_written(tmp_path: Path):
     assert "12345" in text and str(bad) in text and "Unreadable reports" in text
     assert any("gone.png does not exist" in p for p in summary.problems)
     assert (summary.index.parent / "index_files" / "S1.html").is_file()
+
+
+def test_the_matte_sheet_keeps_the_foreground_and_tints_the_background(tmp_path: Path):
+    import numpy as np
+    from PIL import Image
+
+    from gsdata.report.sheets import matte_sheet
+
+    layout = init_root(tmp_path / "root")
+    image, matte = layout.image("S1", "SA1", "cam0", 0, downscale=4), layout.matte("S1", "SA1", "cam0", 0)
+    for path in (image, matte):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.full((40, 60, 3), 200, np.uint8)).save(image)
+    alpha = np.zeros((80, 120), np.uint8)  # mattes at full resolution, frames at /4: resized to the frame
+    alpha[:, 60:] = 255
+    Image.fromarray(alpha).save(matte)
+    sheet = np.asarray(matte_sheet(layout, "S1", "SA1", ["cam0"], [0], tile=60), np.float32)
+    assert np.allclose(sheet[20, 50], 200, atol=2)  # foreground as filmed
+    assert sheet[20, 5, 0] < 80 and sheet[20, 5, 1] > sheet[20, 5, 0]  # background dimmed, green
