@@ -11,8 +11,7 @@ from gsdata.report.config import ReportConfig
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("root", type=Path, nargs="?", default=argparse.SUPPRESS,
-                        help="dataset root (or --root / $GSDATA_ROOT)")
+    parser.add_argument("dataset", type=Path, nargs="?", metavar="ROOT", help="dataset root (or --root / $GSDATA_ROOT)")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="the index page to write (default: ROOT/reports/index.html); its pictures and the "
                              "subject and sequence pages go in a folder beside it, INDEX_files/")
@@ -36,6 +35,7 @@ def _command(args: argparse.Namespace, config: ReportConfig) -> int:
     from gsdata.dataset import open_root
     from gsdata.report.build import build_report
 
+    args.root = args.dataset or args.root
     args.layout = open_root(args.root)
     out = args.output or args.layout.reports_dir / "index.html"
     summary = build_report(args.layout, config, out, _status(args))

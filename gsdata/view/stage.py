@@ -12,8 +12,7 @@ from gsdata.view.config import ViewConfig
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("root", type=Path, nargs="?", default=argparse.SUPPRESS,
-                        help="dataset root (or --root / $GSDATA_ROOT)")
+    parser.add_argument("dataset", type=Path, nargs="?", metavar="ROOT", help="dataset root (or --root / $GSDATA_ROOT)")
 
 
 def _command(args: argparse.Namespace, config: ViewConfig) -> int:
@@ -22,7 +21,7 @@ def _command(args: argparse.Namespace, config: ViewConfig) -> int:
     from gsdata.view.scene import load_scene, pick
     from gsdata.view.server import Viewer, _say
 
-    layout = open_root(args.root)
+    layout = open_root(args.dataset or args.root)
     subject, sequence = pick(layout, _csv(args.subject), _csv(args.sequence))
     scene = load_scene(layout, subject, sequence)
     for note in scene.notes:
