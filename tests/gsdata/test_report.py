@@ -142,3 +142,13 @@ def test_the_matte_sheet_keeps_the_foreground_and_tints_the_background(tmp_path:
     sheet = np.asarray(matte_sheet(layout, "S1", "SA1", ["cam0"], [0], tile=60), np.float32)
     assert np.allclose(sheet[20, 50], 200, atol=2)  # foreground as filmed
     assert sheet[20, 5, 0] < 80 and sheet[20, 5, 1] > sheet[20, 5, 0]  # background dimmed, green
+
+
+def test_report_of_an_empty_root_through_root_flag_and_output(tmp_path: Path):
+    layout = init_root(tmp_path / "root")
+    rc, out, err = run_cli("report", "--root", str(layout.root), "-o", str(tmp_path / "elsewhere" / "r.html"))
+    assert rc == 0, err
+    text = (tmp_path / "elsewhere" / "r.html").read_text()
+    assert "DAG status" in text and "No stage has written a report yet" in text
+    rc, out, err = run_cli("report", str(tmp_path / "not-a-root"))
+    assert rc != 0 and "not a gsdata dataset root" in err
