@@ -28,7 +28,17 @@ def chrome(width: int = 1280, height: int = 1600):  # noqa: ANN201 - selenium We
     return webdriver.Chrome(service=webdriver.ChromeService(driver_exe), options=options)
 
 
-def screenshot(driver, path: Path) -> Path:  # noqa: ANN001
-    driver.save_screenshot(str(path))
+def screenshot(driver, path: Path, tries: int = 3) -> Path:  # noqa: ANN001
+    """Save and print a screenshot; software WebGL on loaded cores can keep the renderer busy past
+    chromedriver's 10 s, so it is tried again."""
+    from selenium.common.exceptions import TimeoutException
+
+    for attempt in range(tries):
+        try:
+            driver.save_screenshot(str(path))
+            break
+        except TimeoutException:
+            if attempt == tries - 1:
+                raise
     print(f"screenshot: {path}")
     return path

@@ -18,6 +18,7 @@ from browser import chrome, screenshot
 
 from gsdata.layout import Layout
 from gsdata.report.records import read_cameras, read_meta
+from gsdata.view.scene import avatar_ply
 from gsdata.view.splats import face_frames, posed, read_splats
 
 START_S = 120
@@ -64,6 +65,7 @@ def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: P
         url = _wait_for(lines, "open http://127.0.0.1:", seen).split("open ")[1].split(" ")[0]
         assert url == f"http://127.0.0.1:{port}"
         assert f"{len(cameras)} cameras" in scene and f"x {meta.n_frames} frames" in scene, scene
+        assert ("splats from" in scene) == (avatar_ply(layout, "S1") is not None), scene  # when trained
         driver = chrome(1280, 800)
         try:
             driver.get(url)
