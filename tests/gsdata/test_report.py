@@ -152,3 +152,14 @@ def test_report_of_an_empty_root_through_root_flag_and_output(tmp_path: Path):
     assert "DAG status" in text and "No stage has written a report yet" in text
     rc, out, err = run_cli("report", str(tmp_path / "not-a-root"))
     assert rc != 0 and "not a gsdata dataset root" in err
+
+
+def test_the_qa_plot_draws_every_per_frame_measure_with_gaps(tmp_path: Path):
+    from PIL import Image
+
+    from gsdata.report.plots import qa_plot
+
+    qa_plot(tmp_path / "qa.png", {"lmk_reproj_px": [1.0, None, 3.0, 2.0], "silhouette_iou": [0.9, 0.95, None, 0.2],
+                                  "photometric": []}, flagged=[3])
+    with Image.open(tmp_path / "qa.png") as im:
+        assert im.width > 400 and im.height > 150
