@@ -119,3 +119,32 @@ def test_splats_ride_on_their_faces(tmp_path: Path):
     # moving the mesh moves the splats with it
     moved, _ = posed(splats, vertices + [0, 0, 1], faces)
     assert np.allclose(moved - means, [0, 0, 1], atol=1e-6)
+
+
+def test_the_viewer_scene_holds_a_handle_per_thing_and_follows_the_slider(tmp_path: Path):
+    from gsdata.report.records import Camera
+    from gsdata.view.config import ViewConfig
+    from gsdata.view.scene import Mesh, SequenceScene
+    from gsdata.view.server import Viewer
+
+    K = np.array([[500.0, 0, 320], [0, 500, 220], [0, 0, 1]])
+    w2c = np.eye(4)
+    w2c[2, 3] = 1.0
+    cameras = [Camera("cam0", 640, 440, K, w2c), Camera("cam1", 640, 440, K, w2c @ np.diag([-1.0, 1, -1, 1]))]
+    vertices = np.zeros((3, 4, 3), np.float32)
+    vertices[:, 1, 0] = vertices[:, 2, 1] = vertices[:, 3, 2] = 0.1
+    vertices[2] += 0.5  # the last frame moves
+    scene = SequenceScene("S1", "SA1", 3, 30.0, cameras, np.zeros((3, 68, 3)), Mesh(vertices, np.array([[0, 1, 2]]),
+                          np.arange(3)), None, None, [])
+    viewer = Viewer(Layout(tmp_path), scene, ViewConfig(port=_free_port()))
+    try:
+        assert set(viewer.frustums) == {"cam0", "cam1"} and viewer.mesh is not None and viewer.landmarks is not None
+        first = viewer.mesh
+        viewer.slider.value = 2
+        deadline = time.monotonic() + 5
+        while viewer.mesh is first and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert viewer.mesh is not first  # the slider re-posed the mesh
+        assert "2 cameras, mesh 4 vertices x 3 frames, 68 landmarks, no splats" in viewer.summary()
+    finally:
+        viewer.stop()
