@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
+import pytest
 from browser import chrome, screenshot
 from conftest import run_cli
 
@@ -67,6 +68,7 @@ def _pages(index: Path) -> list[Path]:
     return [index, *sorted((index.parent / "index_files").glob("*.html"))]
 
 
+@pytest.mark.slow
 def test_report_of_a_root_where_only_ingest_ran(ci_root: Path, tmp_path: Path):
     index = _report(ci_root)
     driver = chrome()
@@ -83,6 +85,7 @@ def test_report_of_a_root_where_only_ingest_ran(ci_root: Path, tmp_path: Path):
     assert "DAG status" in status and "calibrate" in status  # the steps not run yet are listed as missing
 
 
+@pytest.mark.slow
 def test_report_of_the_demo_root(demo_run: Path, tmp_path: Path):
     root = demo_run / "data"
     index = _report(root)

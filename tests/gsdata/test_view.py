@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from browser import chrome, screenshot
 
 from gsdata.layout import Layout
@@ -49,6 +50,7 @@ def _wait_for(q: queue.Queue, text: str, seen: list[str]) -> str:
     raise AssertionError(f"no {text!r} in {seen}")
 
 
+@pytest.mark.slow
 def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: Path):
     root = demo_run / "data"
     layout = Layout(root)
