@@ -13,6 +13,7 @@ BENCHMARKS = {
     "align": "benchmarks.bench_align",
     "track": "benchmarks.bench_track",
     "splat": "benchmarks.bench_splat",
+    "report": "benchmarks.bench_report",
 }
 
 

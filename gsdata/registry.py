@@ -78,6 +78,10 @@ STAGES: tuple[StageEntry, ...] = (
                "synth.eval.command", "Synthetic miniature rig", steps=False),
     StageEntry("rig", "the capture rig itself: list connected cameras against rig.json", "capture.probe",
                "Capture: USB3 Vision probe", steps=False),
+    StageEntry("report", "static HTML report of a root: DAG status, stage metrics, pictures", "gsdata.report.command",
+               "See the dataset: an HTML report per root and a web 3D viewer", steps=False),
+    StageEntry("view", "local web 3D viewer (viser): cameras, landmarks, tracked mesh, splats", "gsdata.view.command",
+               "See the dataset: an HTML report per root and a web 3D viewer", steps=False),
 )
 
 
