@@ -13,6 +13,7 @@ ROOT ?= $(OUT)/data
 SUBJECT ?=
 VERSION ?= v1
 PYTEST_ARGS ?=
+TEST_WORKERS ?= 2
 FRESH ?=
 
 .PHONY: setup demo test lint bench train release clean system-deps
@@ -38,7 +39,7 @@ lint: setup
 	$(VENV)/bin/ruff check .
 
 test: lint
-	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+	$(VENV)/bin/python -m pytest -n $(TEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 bench: setup
 	$(VENV)/bin/python -m benchmarks
