@@ -50,13 +50,13 @@ def mismatch_config(config: AlignConfig) -> MismatchConfig:
 
 def to_align_rate(samples: np.ndarray, sample_rate: int) -> np.ndarray:
     """Mono ``samples`` (N,) at ``sample_rate`` Hz -> float32 at ALIGN_RATE Hz."""
-    from capture.ingest.sequence import speech_16k
+    from gsdata.media.wav import resample
 
     if sample_rate <= 0:
         raise ValueError(f"sample rate must be positive, got {sample_rate}")
     if sample_rate == ALIGN_RATE:
         return np.asarray(samples, np.float32)
-    return speech_16k(np.asarray(samples), sample_rate, ALIGN_RATE)
+    return resample(np.asarray(samples), sample_rate, ALIGN_RATE)
 
 
 def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignConfig) -> TakeAlignment:

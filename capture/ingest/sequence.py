@@ -17,18 +17,9 @@ from capture.ingest.outputs import Encoder, Manifest, load_corrections, write
 from capture.ingest.source import IngestSource
 from capture.recording import read_frames_csv
 from gsdata import schema
+from gsdata.media.wav import resample
 from gsdata.rig import Rig
 from gsdata.step import RunContext
-
-
-def speech_16k(samples: np.ndarray, rate: int, target: int) -> np.ndarray:
-    """Mono float32 at `target` Hz (polyphase resampling)."""
-    from math import gcd
-
-    from scipy.signal import resample_poly
-
-    g = gcd(rate, target)
-    return resample_poly(samples.astype(np.float64), target // g, rate // g).astype(np.float32)
 
 
 def wav_float32(samples: np.ndarray, rate: int) -> bytes:
@@ -96,7 +87,7 @@ def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
         ctx.out(layout.images_root(subject, sequence, ds)).mkdir(parents=True, exist_ok=True)
     write(ctx, layout.audio_original(subject, sequence), audio_bytes)
     manifest.add(layout.audio_original(subject, sequence), audio_bytes, audio_path)
-    speech = speech_16k(audio.channels[speech_channel.index], audio.sample_rate, p.speech_sample_rate)
+    speech = resample(audio.channels[speech_channel.index], audio.sample_rate, p.speech_sample_rate)
     speech_bytes = wav_float32(speech, p.speech_sample_rate)
     write(ctx, layout.audio_speech(subject, sequence), speech_bytes)
     manifest.add(layout.audio_speech(subject, sequence), speech_bytes, audio_path)

@@ -7,6 +7,7 @@ exact to half a quantisation step.
 
 from __future__ import annotations
 
+import math
 import wave
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,3 +88,12 @@ def read_wav(path: Path) -> WavAudio:
     full_scale = (1 << (bits - 1)) - 1
     samples = (ints.reshape(n_frames, n_channels).T / full_scale).astype(np.float32)
     return WavAudio(channels=np.ascontiguousarray(samples), sample_rate=sample_rate, bits=bits)
+
+
+def resample(samples: np.ndarray, rate: int, target: int) -> np.ndarray:
+    """Mono float32 at `target` Hz from `rate` Hz (polyphase, in float64): ingest's 16 kHz speech and the
+    aligner's input are made the same way."""
+    from scipy.signal import resample_poly
+
+    g = math.gcd(rate, target)
+    return resample_poly(samples.astype(np.float64), target // g, rate // g).astype(np.float32)
