@@ -92,7 +92,8 @@ def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults
     return (out / "recording").is_dir() and all(config.get(k) == v for k, v in wanted.items())
 
 
-def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False) -> dict:
+def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False,
+         sets: tuple[str, ...] = ()) -> dict:
     out = out.absolute()
     if fresh and out.exists():
         shutil.rmtree(out)
@@ -104,7 +105,8 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
                        "--seed", str(seed), "--faults", faults, "--force"], None),
         ("ingest", ["ingest", str(recording), "--root", str(data), "--keep-going"], recording),
         ("run", ["run", "all", "--root", str(data), "--keep-going",
-                 "--set", f"flame-model.model.flame_dir={out / 'flame'}"], data),
+                 "--set", f"flame-model.model.flame_dir={out / 'flame'}", *(a for s in sets for a in ("--set", s))],
+         data),
         ("eval", ["eval", "--root", str(data), "--gt", str(gt), "--stage", "all", "--json"], gt),
     ]
     results: list[CommandResult] = []
@@ -169,8 +171,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sentences", type=int, default=3, help="TIMIT sentences spoken (the paper's demo: 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the synthetic rig")
     p.add_argument("--faults", default="all", help="faults to inject ('all', 'none' or a list)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="STEP.KEY=VALUE",
+                   help="passed to `gsdata run all` (e.g. cheaper tracking for a quick check); repeatable")
     args = p.parse_args(argv)
-    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh)
+    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh, tuple(args.sets))
     ran = [c["name"] for c in report["commands"] if c["status"] == "ok"]
     failed = [c["name"] for c in report["commands"] if c["status"] == "failed"]
     print(f"gsdata demo: ran {', '.join(ran) or 'nothing'}; missing {', '.join(report['missing']) or 'nothing'}"

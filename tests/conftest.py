@@ -89,13 +89,18 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     saved = os.environ.pop("GSDATA_PLUGINS", None)
     try:
         out = tmp_path_factory.mktemp("demo") / "demo"
-        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all"])
+        # tracking with 3 colour rounds and 20 steps a frame (the defaults are 5 and 30: make demo's and the
+        # benchmark's): about a third less tracking time, 1.40 mm where the defaults give 1.06 mm
+        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all",
+              "--set", "track.photo_rounds=3", "--set", "track.sequence.frame_steps=20"])
     finally:
         if saved is not None:
             os.environ["GSDATA_PLUGINS"] = saved
     return out
 
 
+DEMO_TIMEOUT_S = 2700
+"""Limit of a test that may build the demo fixture (the whole chain: ~10-15 min on 2 quiet cores)."""
 SHARED_FIXTURE_GROUPS = {"demo_run": "demo", "ci_root": "ci-rig", "ci_rig": "ci-rig", "slurm_cluster": "slurm"}
 """Session fixtures that are expensive to build: with `pytest -n N --dist loadgroup` (make test), every test
 using one runs on the same worker, so each is built once per run, not once per worker."""
@@ -106,3 +111,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         groups = [g for f, g in SHARED_FIXTURE_GROUPS.items() if f in getattr(item, "fixturenames", ())]
         if groups:
             item.add_marker(pytest.mark.xdist_group(groups[0]))
+        if "demo_run" in getattr(item, "fixturenames", ()):
+            # whichever demo test runs first builds the session's demo inside its own time limit
+            item.add_marker(pytest.mark.timeout(DEMO_TIMEOUT_S))

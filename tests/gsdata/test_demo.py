@@ -9,7 +9,7 @@ import pytest
 from synth.eval import EVALUATORS
 
 
-@pytest.mark.timeout(1800)  # the session's demo fixture is set up here: ~630 s of the whole chain on 2 cores
+@pytest.mark.timeout(2700)  # the session's demo fixture may be set up here: the whole chain, ~10-15 min on 2 cores
 def test_demo_runs_the_whole_chain_and_reports(demo_run):
     out = demo_run
     report = json.loads((out / "report.json").read_text())
@@ -21,8 +21,9 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     markdown = (out / "report.md").read_text()
     assert markdown.startswith("# gsdata demo report")
     track = report["eval"]["track"]["metrics"]
-    # the demo rig (2 working cameras, 1 sentence) tracks to 1.06 mm (1.40 mm with 3 colour rounds and 20
-    # steps per frame, 2.24 mm before the colour rounds fitted shape): 2 mm catches a fit that has gone wrong
+    # the demo rig (2 working cameras, 1 sentence) tracks to 1.40 mm with the fixture's 3 colour rounds and 20
+    # steps per frame (1.06 mm with the defaults, 2.24 mm before the colour rounds fitted shape): 2 mm catches a
+    # fit that has gone wrong
     assert track["synthetic_model"] is True and track["vertex_err_mm_mean"] < 2.0, track
     assert "reports/track/" in markdown
     assert "preview/cameras.png" in markdown and any(p.startswith("preview/mouth_") for p in report["pictures"])

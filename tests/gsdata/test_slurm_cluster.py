@@ -78,10 +78,12 @@ def test_cluster_rejects_socket_paths_that_are_too_long(tmp_path: Path) -> None:
         LocalSlurm(tmp_path / ("d" * 120))
 
 
-def test_cluster_rejects_a_non_empty_directory(tmp_path: Path) -> None:
-    (tmp_path / "stale.txt").write_text("left over")
-    with pytest.raises(ClusterPathError, match="empty"):
-        LocalSlurm(tmp_path)
+def test_cluster_rejects_a_non_empty_directory() -> None:
+    # a short folder: pytest's own (longer under xdist) could first fail the socket-length check
+    with tempfile.TemporaryDirectory(prefix="gs-", dir="/tmp") as folder:
+        (Path(folder) / "stale.txt").write_text("left over")
+        with pytest.raises(ClusterPathError, match="empty"):
+            LocalSlurm(Path(folder))
 
 
 @pytest.mark.slurm

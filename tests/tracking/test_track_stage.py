@@ -21,7 +21,7 @@ GA_FRAME_KEYS = {"file_path", "fg_mask_path", "flame_param_path", "transform_mat
 GA_PARAM_SHAPES = {"translation": (1, 3), "rotation": (1, 3), "neck_pose": (1, 3), "jaw_pose": (1, 3),
                    "eyes_pose": (1, 6)}
 
-pytestmark = pytest.mark.timeout(1800)
+pytestmark = pytest.mark.timeout(2700)
 """Run alone, this module's first test sets up the session's demo fixture (~700 s on 2 cores)."""
 
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from capture.calibration.config import DistortionModel
-from capture.calibration.exports import write_cameras_json
 from gsdata.geometry.camera import CalibratedCamera
+from gsdata.geometry.lens import DistortionModel
 from gsdata.geometry.pose import Convention, Direction, Pose
+from gsdata.records.cameras import write_cameras_json
 from training.splat.mesh_init import gaussians_on_mesh
 from training.splat.ply import write_ply
 

@@ -13,7 +13,7 @@ import torch
 
 from training.splat.camera import SplatCamera
 from training.splat.gaussians import Gaussians
-from training.splat.render import SplatRender
+from training.splat.result import SplatRender
 from training.splat.settings import SplatSettings
 
 
