@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sqlite3
 import time
 from collections.abc import Iterable
@@ -55,6 +56,9 @@ CREATE TABLE IF NOT EXISTS runs (
     status TEXT NOT NULL
 );
 """
+
+_TABLES = tuple(re.findall(r"CREATE TABLE IF NOT EXISTS (\w+)", _SCHEMA))
+"""The tables a complete state has."""
 
 
 def state_error(path: Path, exc: sqlite3.Error) -> GsdataError:
@@ -140,6 +144,14 @@ class State:
                 self.conn.executescript(_SCHEMA)
                 return
             self.conn = _connect(self.path, f"file:{self.path}?mode=ro", uri=True, timeout=30)
+            present = {r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if not set(_TABLES) <= present:
+                # made, then killed before its schema was complete (each CREATE commits alone): nothing
+                # was recorded in it yet, so it reads as an empty state
+                self.conn.close()
+                self.conn = sqlite3.connect(":memory:")
+                self.conn.executescript(_SCHEMA)
+            return
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.conn = _connect(self.path, str(self.path), timeout=30)

@@ -89,10 +89,7 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     saved = os.environ.pop("GSDATA_PLUGINS", None)
     try:
         out = tmp_path_factory.mktemp("demo") / "demo"
-        # tracking with 3 colour rounds and 20 steps a frame (the defaults are 5 and 30: make demo's and the
-        # benchmark's): about a third less tracking time, 1.40 mm where the defaults give 1.06 mm
-        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all",
-              "--set", "track.photo_rounds=3", "--set", "track.sequence.frame_steps=20"])
+        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all"])
     finally:
         if saved is not None:
             os.environ["GSDATA_PLUGINS"] = saved

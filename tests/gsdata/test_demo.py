@@ -21,9 +21,8 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     markdown = (out / "report.md").read_text()
     assert markdown.startswith("# gsdata demo report")
     track = report["eval"]["track"]["metrics"]
-    # the demo rig (2 working cameras, 1 sentence) tracks to 1.40 mm with the fixture's 3 colour rounds and 20
-    # steps per frame (1.06 mm with the defaults, 2.24 mm before the colour rounds fitted shape): 2 mm catches a
-    # fit that has gone wrong
+    # the demo rig (2 working cameras, 1 sentence) tracks to 1.06 mm with the defaults (2.01 mm with 3 colour
+    # rounds and 20 steps per frame, measured on the merged tree): 2 mm catches a fit that has gone wrong
     assert track["synthetic_model"] is True and track["vertex_err_mm_mean"] < 2.0, track
     assert "reports/track/" in markdown
     assert "preview/cameras.png" in markdown and any(p.startswith("preview/mouth_") for p in report["pictures"])

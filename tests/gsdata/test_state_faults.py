@@ -32,3 +32,12 @@ def test_a_full_disk_while_recording_is_a_clear_error(tmp_path) -> None:
         files = {f"/data/file{i:06d}": ((i, i, i), "0" * 64) for i in range(5000)}
         with pytest.raises(GsdataError, match=rf"{path}.*disk is full"):
             state.remember_files(files)
+
+
+def test_a_state_killed_before_its_schema_was_written_reads_as_empty(tmp_path) -> None:
+    import sqlite3
+
+    path = tmp_path / "state.sqlite"
+    sqlite3.connect(path).execute("CREATE TABLE IF NOT EXISTS files (path TEXT)").connection.commit()
+    with State(path, readonly=True) as state:  # 'items' and 'runs' were never made: nothing is recorded
+        assert state.known_files() == {}
