@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from capture.usb import probe
 from gsdata import console
 from gsdata.registry import Stage
 from gsdata.rig import read_rig
@@ -20,8 +21,6 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _command(args: argparse.Namespace, config: NoParams) -> int:
-    from capture.usb import probe
-
     expected = read_rig(args.rig).serials if args.rig else []
     result = probe(expected)
     if args.json:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from gsdata import console
 from gsdata.layout import Layout
 from gsdata.planner import PlannedItem
+from gsdata.scheduler import plan_all
 from gsdata.state import State
 
 STATES = ("fresh", "stale", "missing", "failed")
@@ -34,8 +35,6 @@ def classify(p: PlannedItem) -> str:
 
 
 def status_table(layout: Layout, steps: list, opts) -> StatusTable:
-    from gsdata.scheduler import plan_all
-
     table = StatusTable()
     plans = plan_all(layout, steps, opts)
     with State(layout.state_db, readonly=True) as state:

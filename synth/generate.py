@@ -20,12 +20,21 @@ import numpy as np
 from capture.recording import RecordingLayout
 from gsdata import __version__, console, schema
 from gsdata.errors import GsdataError
+from gsdata.media.tts import synthesize
+from gsdata.media.wav import write_wav
 from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig
+from synth.audio import trigger_pulse_train
+from synth.boards import BoardSpec, background_plate, colour_response, render_board_views, render_colour_charts
+from synth.cameras import rig_cameras
 from synth.config import SynthRigConfig
 from synth.expressions import N_SHAPE
+from synth.head import build_head, write_head
+from synth.motion import animate
+from synth.preview import write_previews
 from synth.render import CameraJob, CameraTakeResult, film
 from synth.takes import HEALTHY_OFFSET_S, SessionPlan, TakePlan, plan_session, resolve_frames
 from synth.truth import TruthLayout
+from tracking.flame import FlameLayer, save_flame_dir
 
 log = logging.getLogger("gsdata.synth")
 
@@ -63,9 +72,6 @@ def _plain(value: object) -> object:
 def synth_rig(out: Path, config: SynthRigConfig, jobs: int = 1, force: bool = False) -> SynthSummary:
     """Generate the recording and its ground truth under `out` (`jobs` processes film cameras;
     the bytes written do not depend on it)."""
-    from synth.boards import BoardSpec, background_plate, colour_response
-    from synth.cameras import rig_cameras
-    from synth.head import build_head, write_head
 
     start = time.monotonic()
     out = Path(out).absolute()
@@ -141,7 +147,6 @@ def synth_rig(out: Path, config: SynthRigConfig, jobs: int = 1, force: bool = Fa
     _write_recording(rec, plan, cameras, config, truths)
     files = sum(1 for p in rec.root.rglob("*") if p.is_file())
     frames = sum(len(r.stamps) for r in results)
-    from synth.preview import write_previews
 
     pictures = write_previews(out, rec, truth, list(truths), serials)
     summary = SynthSummary(out, len(cameras), len(plan.takes), frames, files, time.monotonic() - start)
@@ -162,7 +167,6 @@ FLAME_FOLDER = "flame"
 def write_model_folder(head, folder: Path) -> Path:
     """The head's model alone (FLAME pickle, masks, landmark embedding: no texture, no motion), a folder the
     pipeline reads exactly as it reads FLAME; the pickle records its version as 'synthetic'."""
-    from tracking.flame import save_flame_dir
 
     if folder.exists():
         shutil.rmtree(folder)
@@ -189,10 +193,6 @@ def _check(config: SynthRigConfig) -> None:
 def _perform(take: TakePlan, config: SynthRigConfig, head, shape: np.ndarray):
     """The subject says the take's sentence: audio, motion, FLAME vertices and landmarks."""
     import torch
-
-    from gsdata.media.tts import synthesize
-    from synth.motion import animate
-    from tracking.flame import FlameLayer
 
     utterance = synthesize(take.spoken.text, voice=config.voice, sample_rate=SAMPLE_RATE)
     perf = animate(utterance, fps=config.fps, idle_before_s=config.idle_s, idle_after_s=config.idle_s,
@@ -222,7 +222,6 @@ def _perform(take: TakePlan, config: SynthRigConfig, head, shape: np.ndarray):
 def _audio(speech: np.ndarray, take: TakePlan, n_frames: int, config: SynthRigConfig) -> np.ndarray:
     """(2, N) float32: channel 0 the speech as the recorder's clock samples it, channel 1 the
     camera trigger pulse train."""
-    from synth.audio import trigger_pulse_train
 
     sync = take.sync
     end_audio = float(sync.audio_time(n_frames / config.fps)) + 0.3
@@ -239,7 +238,6 @@ def _audio(speech: np.ndarray, take: TakePlan, n_frames: int, config: SynthRigCo
 def _capture_images(take: TakePlan, config: SynthRigConfig, spec, cameras, plates,
                     boards: list) -> dict[str, list[np.ndarray]]:
     """Scene-linear frames per camera for a calibration take (before each camera's response)."""
-    from synth.boards import render_board_views, render_colour_charts
 
     if take.kind == "background":
         return {c.serial: [plates[c.serial]] * config.background_frames for c in cameras}
@@ -360,8 +358,6 @@ def _write_board_truth(truth: TruthLayout, capture, spec) -> None:
 
 
 def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: SynthRigConfig, takes: dict) -> None:
-    from gsdata.media.wav import write_wav
-
     for name, t in takes.items():
         write_wav(rec.audio(name), t["audio"], SAMPLE_RATE)
     rig = Rig(name=f"gsdata synthetic rig ({len(cameras)} cameras)", fps=config.fps, exposure_ms=config.exposure_ms,

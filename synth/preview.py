@@ -14,6 +14,7 @@ from capture.demosaic import demosaic, linear_to_srgb8
 from capture.raw import read_raw
 from capture.recording import RecordingLayout, read_frames_csv
 from gsdata.media.image import write_png
+from synth.motion import mouth_opening_from
 from synth.truth import TruthLayout
 
 
@@ -60,7 +61,6 @@ def contact_sheet(rec: RecordingLayout, take: str, serials: list[str], frame: in
 
 def mouth_plot(truth: TruthLayout, take: str, width: int = 1000, height: int = 300) -> np.ndarray:
     """Mouth opening per frame (jaw + lips) with the spoken words' spans underneath."""
-    from synth.motion import mouth_opening_from
 
     flame = np.load(truth.flame(take))
     timings = json.loads(truth.timings(take).read_text())

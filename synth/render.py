@@ -19,7 +19,9 @@ from capture.recording import FrameRecord, write_frames_csv
 from gsdata.media.image import write_png
 from synth.boards import ColourResponse
 from synth.cameras import SimCamera
+from synth.head import read_head
 from synth.sensor import mosaic_rggb, write_dng, write_raw
+from tracking.render import Lambert, Texture, render_rgba
 
 LIGHT_WORLD = np.array([0.35, 0.45, 1.0])
 """Key light direction in the world (towards the light): above, in front, to the subject's left."""
@@ -78,8 +80,6 @@ class CameraTakeResult:
 
 @functools.lru_cache(maxsize=2)
 def _head(head_dir: str):
-    from synth.head import read_head
-
     return read_head(Path(head_dir))
 
 
@@ -127,7 +127,6 @@ def _mesh_tensors(head) -> _MeshTensors:
 def render_head(head, camera: SimCamera, verts_world: np.ndarray, expr: np.ndarray, ss: int) -> HeadRender:
     """The head in `camera` (pinhole, linear RGB, straight alpha) with its supersampled depth,
     for visibility tests."""
-    from tracking.render import Lambert, Texture, render_rgba
 
     R, t = camera.world_2_cam[:3, :3], camera.world_2_cam[:3, 3]
     verts_cam = verts_world @ R.T + t

@@ -12,6 +12,7 @@ from scipy.fft import dct, rfft
 
 from capture.align.alignment import Alignment, AlignmentError, Interval
 from capture.prompts import normalise_words
+from gsdata.media.tts import synthesize
 
 HOP_S = 0.01
 WINDOW_S = 0.025
@@ -121,7 +122,6 @@ def align_dtw(samples: np.ndarray, sample_rate: int, text: str, words: tuple[str
               speech_s: tuple[float, float], config: DtwConfig = DtwConfig()) -> Alignment:
     """Word and phone intervals of prompt ``text`` (tokens ``words``) in mono ``samples`` (N,),
     whose speech (from voice activity) spans ``speech_s``; seconds from the first sample."""
-    from gsdata.media.tts import synthesize
 
     synth = synthesize(text, voice=config.voice, rate_wpm=config.rate_wpm, sample_rate=sample_rate)
     spoken = [p for p in synth.phones if not p.is_pause]

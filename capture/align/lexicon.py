@@ -8,6 +8,8 @@ import re
 from functools import cache
 from pathlib import Path
 
+from gsdata.media.tts import synthesize
+
 ARPABET = frozenset("AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH K L M N NG OW OY P R S SH "
                     "T TH UH UW V W Y Z ZH".split())
 
@@ -94,7 +96,6 @@ def espeak_to_arpabet(phones: list[str]) -> tuple[str, ...]:
 @cache
 def espeak_pronunciation(word: str, voice: str = "en-us") -> tuple[str, ...]:
     """ARPAbet phones of ``word`` as espeak-ng speaks it."""
-    from gsdata.media.tts import synthesize
 
     utterance = synthesize(word, voice=voice)
     phones = espeak_to_arpabet([p.phone for p in utterance.phones if not p.is_pause])

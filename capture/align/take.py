@@ -10,10 +10,13 @@ import numpy as np
 
 from capture.align.alignment import Alignment, AlignmentError
 from capture.align.config import AlignConfig
+from capture.align.dtw import DtwConfig, align_dtw
+from capture.align.forced import align_pocketsphinx
 from capture.align.mismatch import MismatchConfig, Verdict, judge
 from capture.align.onsets import refine_onsets
 from capture.align.vad import Segment, active_windows, segments_of, speech_probabilities
 from capture.prompts import normalise_words
+from gsdata.media.wav import resample
 
 log = logging.getLogger("gsdata.align")
 
@@ -50,7 +53,6 @@ def mismatch_config(config: AlignConfig) -> MismatchConfig:
 
 def to_align_rate(samples: np.ndarray, sample_rate: int) -> np.ndarray:
     """Mono ``samples`` (N,) at ``sample_rate`` Hz -> float32 at ALIGN_RATE Hz."""
-    from gsdata.media.wav import resample
 
     if sample_rate <= 0:
         raise ValueError(f"sample rate must be positive, got {sample_rate}")
@@ -63,8 +65,6 @@ def align_text(samples: np.ndarray, sample_rate: int, text: str, config: AlignCo
     """Align prompt ``text`` to mono ``samples`` (N,) at any rate (resampled to ALIGN_RATE;
     times in seconds from the first sample). Never raises for what the audio holds: a take
     no aligner fits gets a flagged verdict."""
-    from capture.align.dtw import DtwConfig, align_dtw
-    from capture.align.forced import align_pocketsphinx
 
     words = normalise_words(text)
     samples, sample_rate = to_align_rate(samples, sample_rate), ALIGN_RATE

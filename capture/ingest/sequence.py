@@ -15,9 +15,11 @@ from capture.drivers import FrameReadError, frame_path, load_frame
 from capture.ingest.config import IngestConfig
 from capture.ingest.outputs import Encoder, Manifest, load_corrections, write
 from capture.ingest.source import IngestSource
+from capture.prompts import prompt_by_id
 from capture.recording import read_frames_csv
+from capture.sync import SyncTolerance, sync_take
 from gsdata import schema
-from gsdata.media.wav import resample
+from gsdata.media.wav import read_wav, resample
 from gsdata.rig import Rig
 from gsdata.step import RunContext
 
@@ -31,9 +33,6 @@ def wav_float32(samples: np.ndarray, rate: int) -> bytes:
 
 
 def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
-    from capture.sync import SyncTolerance, sync_take
-    from gsdata.media.wav import read_wav
-
     layout, subject, sequence, p = ctx.layout, ctx.item.subject, ctx.item.sequence, ctx.params
     p: IngestConfig
     take = source.sequence_take(sequence)
@@ -121,7 +120,6 @@ def ingest_sequence(ctx: RunContext, source: IngestSource) -> None:
 def _prompt_text(prompt_id: str | None) -> str | None:
     if not prompt_id:
         return None
-    from capture.prompts import prompt_by_id
 
     try:
         return prompt_by_id(prompt_id).text

@@ -17,6 +17,7 @@ from gsdata.report.assets import Assets
 from gsdata.report.config import ReportConfig
 from gsdata.report.records import StageReport, Unreadable, stage_reports
 from gsdata.report.sections import ReportSummary, pictures, step_tables
+from gsdata.report.sequence import sequence_page
 from gsdata.status import STATES, StatusTable
 
 
@@ -94,8 +95,6 @@ def _index_page(layout: Layout, reports: list[StageReport], unreadable: list[Unr
 
 def _subject_page(layout: Layout, s: str, reports: list[StageReport], assets: Assets, config: ReportConfig,
                   summary: ReportSummary) -> str:
-    from gsdata.report.sequence import sequence_page
-
     own = [r for r in reports if not r.sequence]
     sequences = sorted(set(layout.sequences(s)) | {r.sequence for r in reports if r.sequence})
     for q in sequences:

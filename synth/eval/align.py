@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.align.splitting import split_recording
 from capture.align.steps import read_speech
-from capture.prompts import normalise_words
+from capture.ingest.source import source_of
+from capture.prompts import normalise_words, prompt_by_id
 from gsdata import schema
 from gsdata.layout import Layout
 from gsdata.step import ItemFilter
@@ -53,8 +55,6 @@ def onset_errors(truth: dict, sync: dict, alignment: dict) -> tuple[list[float],
 def _split_boundaries(layout: Layout, truth: TruthLayout, takes: list[tuple[str, str, str]]) -> float:
     """Largest boundary error (ms) of the splitter on the takes' speech read as one recording:
     take 1, take 1 again, then takes 3.. (take 2 skipped)."""
-    from capture.align.splitting import split_recording
-    from capture.prompts import prompt_by_id
 
     if len(takes) < 2:
         return float("nan")
@@ -79,8 +79,6 @@ def _split_boundaries(layout: Layout, truth: TruthLayout, takes: list[tuple[str,
 
 
 def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float | bool]:
-    from capture.ingest.source import source_of
-
     truth = TruthLayout(Path(gt))
     faults = json.loads(truth.faults.read_text())["faults"]
     mismatched = {f["take"] for f in faults if f["fault"] == "mismatched-take"}

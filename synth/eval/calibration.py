@@ -19,11 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from capture.calibration.extrinsics import average_poses
+from capture.calibration.steps import corners_file
 from gsdata.errors import GsdataError
 from gsdata.geometry.camera import CalibratedCamera
 from gsdata.layout import Layout
 from gsdata.records.cameras import read_cameras_json
 from gsdata.step import ItemFilter
+from synth.truth import TruthLayout
 
 _COLLINEAR = 1e-6
 """Smallest second singular value (relative to the first) of the centred camera centres that fixes a rotation."""
@@ -166,8 +168,6 @@ def _rms(values: list[np.ndarray]) -> float:
 
 def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float | int | bool]:
     """RMS over every used corner and the worst camera, over the calibrated subjects (all unless filtered)."""
-    from capture.calibration.steps import corners_file
-    from synth.truth import TruthLayout
 
     truth_layout = TruthLayout(Path(gt))
     true_cameras = read_cameras_json(truth_layout.cameras)

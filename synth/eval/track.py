@@ -17,11 +17,17 @@ from pathlib import Path
 import numpy as np
 
 from capture.ingest.source import source_of
+from gsdata.geometry.camera import pyramid_intrinsics
 from gsdata.layout import Layout
 from gsdata.records.cameras import read_cameras_json
 from gsdata.step import ItemFilter
 from synth.eval.landmarks import world_alignment
 from synth.truth import TruthLayout
+from tracking.fitting.formats import read_tracking_npz
+from tracking.fitting.model import read_model
+from tracking.fitting.params import PER_FRAME
+from tracking.flame import FlameLayer
+from tracking.render import rasterize
 
 MATTE_DOWNSCALE = 2
 
@@ -41,9 +47,6 @@ def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: Trut
                     serial: str, frames: np.ndarray) -> list[float]:
     import cv2
     import torch
-
-    from gsdata.geometry.camera import pyramid_intrinsics
-    from tracking.render import rasterize
 
     K = torch.tensor(pyramid_intrinsics(camera.K, MATTE_DOWNSCALE), dtype=torch.float32)
     w2c = camera.world_2_cam.matrix
@@ -71,11 +74,6 @@ def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: Trut
 def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
     import cv2
     import torch
-
-    from tracking.fitting.formats import read_tracking_npz
-    from tracking.fitting.model import read_model
-    from tracking.fitting.params import PER_FRAME
-    from tracking.flame import FlameLayer
 
     truth = TruthLayout(Path(gt))
     true_cams = read_cameras_json(truth.cameras)

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 from conftest import run_cli
@@ -103,3 +105,17 @@ def test_set_with_a_stage_name_refuses_a_key_no_step_of_it_has(tmp_path, capsys)
     assert main(["run", "flame-model", "--root", str(root), "--dry-run", "--set", "ingest.bogus=1"]) != 0
     assert "no step of stage 'ingest' has bogus" in capsys.readouterr().err
     assert main(["run", "flame-model", "--root", str(root), "--dry-run", "--set", "ingest.jpeg_quality=80"]) == 0
+
+
+def test_help_and_planning_do_not_import_heavy_libraries() -> None:
+    """`gsdata --help` builds every stage's parser and `gsdata run` plans every step: both import only
+    config and steps modules, so neither may pull in torch, open3d or numba (seconds of start-up each;
+    OpenCV, a fifth of a second, checks the calibration board's dictionary when its config is built)."""
+    probe = ("import sys\n"
+             "from gsdata.cli import build_parser\n"
+             "from gsdata.registry import step_graph\n"
+             "build_parser()\n"
+             "step_graph()\n"
+             "print(' '.join(m for m in ('torch', 'open3d', 'numba', 'transformers') if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from training.splat import Gaussians, SplatSettings, render
-from training.splat.render import pick_backend
+from training.splat.dispatch import pick_backend
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(),
                                 reason="gsplat rasterizes only on CUDA and torch sees no GPU here")

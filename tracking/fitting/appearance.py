@@ -7,6 +7,9 @@ import math
 
 import torch
 
+from tracking.render.differentiable import render
+from tracking.render.shade import vertex_normals
+
 SH_C0 = 0.5 / math.sqrt(math.pi)
 SH_C1 = math.sqrt(3.0 / (4.0 * math.pi))
 SH_C2 = (0.5 * math.sqrt(15.0 / math.pi), 0.25 * math.sqrt(5.0 / math.pi), 0.25 * math.sqrt(15.0 / math.pi))
@@ -47,8 +50,6 @@ def sample_albedo(vertices: torch.Tensor, faces: torch.Tensor, refs, sh: torch.T
     """A starting albedo: every vertex's colour averaged over the views and frames that see it, divided by
     the shading of ``sh``; unseen vertices get the mean. vertices: (B, V, 3) world, one row per FrameRef
     -> (V, 3)."""
-    from tracking.render.differentiable import render
-    from tracking.render.shade import vertex_normals
 
     V = vertices.shape[1]
     total = torch.zeros(V, 3)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from gsdata.media.srgb import linear_to_srgb
 from tracking.fitting.appearance import shade
 from tracking.fitting.config import TrackConfig
 from tracking.fitting.objective import FrameRef
@@ -85,8 +86,6 @@ def overlay_tile(image_linear: np.ndarray, matte: np.ndarray | None, vertices: n
     """(h, w, 3) uint8 sRGB tile: the frame with the fitted mesh's grey shading blended over it and the
     matte's outline in white, labelled."""
     import cv2
-
-    from gsdata.media.srgb import linear_to_srgb
 
     verts = torch.from_numpy(vertices)
     normals = vertex_normals(verts, faces)

@@ -17,10 +17,14 @@ from gsdata.records.sequence import read_sequence_meta, sequence_cameras
 from gsdata.step import RunContext
 from tracking.fitting.config import TrackConfig
 from tracking.fitting.fit import Fitter, SubjectFit
+from tracking.fitting.formats import read_tracking_npz, write_flame_param, write_tracking_npz
+from tracking.fitting.gaussian_avatars import ExportSequence, export_gaussian_avatars
 from tracking.fitting.model import SYNTHETIC_NOTE, read_model
 from tracking.fitting.objective import FrameRef
 from tracking.fitting.observations import SequenceObservations, load_observations
+from tracking.fitting.qa import frame_qa, overlay_tile
 from tracking.fitting.views import make_views
+from tracking.landmarks.sheet import TILE_WIDTH, contact_sheet
 
 Progress = Callable[[str, int, int], None]
 MIN_VIEWS = 2
@@ -30,7 +34,6 @@ CROPPED_FOREGROUND_WARN = 0.001
 
 
 def sequence_observations(layout: Layout, s: str, q: str, config: TrackConfig) -> SequenceObservations:
-
     meta = read_sequence_meta(layout, s, q)
     serials = sequence_cameras(layout, s, q)
     cameras = subject_cameras_in_order(layout, s, serials)
@@ -82,9 +85,6 @@ def fit_subject(layout: Layout, s: str, config: TrackConfig, progress: Progress,
 
 
 def track_sequence(ctx: RunContext, progress: Progress) -> None:
-    from tracking.fitting.formats import write_flame_param, write_tracking_npz
-    from tracking.fitting.qa import frame_qa
-
     layout, config = ctx.layout, ctx.params
     s, q = ctx.item.subject, ctx.item.sequence
     _threads(ctx.threads(config.threads))
@@ -142,9 +142,6 @@ def _write_sheet(path: Path, obs: SequenceObservations, vertices: np.ndarray, fi
                  config: TrackConfig) -> None:
     import cv2
 
-    from tracking.fitting.qa import overlay_tile
-    from tracking.landmarks.sheet import TILE_WIDTH, contact_sheet
-
     frame = config.sequence.sheet_frame if config.sequence.sheet_frame is not None else obs.n_frames // 2
     frame = min(max(frame, 0), obs.n_frames - 1)
     tiles = []
@@ -160,8 +157,6 @@ def _write_sheet(path: Path, obs: SequenceObservations, vertices: np.ndarray, fi
 
 
 def export_subject(ctx: RunContext) -> None:
-    from tracking.fitting.formats import read_tracking_npz
-    from tracking.fitting.gaussian_avatars import ExportSequence, export_gaussian_avatars
     layout, config = ctx.layout, ctx.params
     s = ctx.item.subject
     cameras = read_cameras_json(layout.cameras_file(s))

@@ -46,8 +46,8 @@ def _command(args: argparse.Namespace, config: RenderSplatsConfig) -> int:
     from gsdata.media.image import encode_png
     from gsdata.records.cameras import read_cameras_json
     from training.splat.camera import SplatCamera
+    from training.splat.dispatch import render
     from training.splat.ply import read_ply
-    from training.splat.render import render
 
     if not args.camera or len(args.camera) != 1:
         raise GsdataError("gsdata render-splats: give exactly one --camera SERIAL")

@@ -1,4 +1,5 @@
-"""`render`: one interface to the splat backends (torch reference, numba cpu, gsplat on CUDA)."""
+"""`render`: one interface to the splat backends (torch reference, numba cpu, gsplat on CUDA); it picks the
+backend and dispatches."""
 
 from __future__ import annotations
 
