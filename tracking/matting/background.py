@@ -52,15 +52,21 @@ def noise_sigma(frame: np.ndarray, plate: np.ndarray, floor: float, iterations: 
 
     Starts from the median absolute residual and re-estimates on the residuals within 3 sigma
     (corrected for the truncation), which converges on the background's noise however much of
-    the frame the subject covers, as long as it is under half.
+    the frame the subject covers, as long as it is under half. Each channel's residuals are sorted
+    once, so every re-estimate is a search in them and a lookup in their running sum of squares.
     """
     residual = np.abs((frame - plate).reshape(-1, 3))
-    sigma = np.maximum(MAD_TO_SIGMA * np.median(residual, axis=0), floor)
-    for _ in range(iterations):
-        inside = residual < CLIP * sigma
-        sigma = np.sqrt((np.where(inside, residual, 0.0) ** 2).sum(0) / np.maximum(inside.sum(0), 1)) / CLIPPED_STD
-        sigma = np.maximum(sigma, floor)
-    return sigma.astype(np.float32)
+    sigma = np.empty(3, dtype=np.float32)
+    for c in range(3):
+        ordered = np.sort(residual[:, c])
+        squares = np.cumsum(ordered.astype(np.float64) ** 2)
+        n = ordered.size
+        s = max(MAD_TO_SIGMA * 0.5 * (float(ordered[(n - 1) // 2]) + float(ordered[n // 2])), floor)
+        for _ in range(iterations):
+            inside = int(np.searchsorted(ordered, CLIP * s, side="left"))
+            s = max(float(np.sqrt(squares[inside - 1] / inside)) / CLIPPED_STD if inside else 0.0, floor)
+        sigma[c] = s
+    return sigma
 
 
 def foreground_score(frame: np.ndarray, plate: np.ndarray, sigma: np.ndarray, shadow_min: float,
