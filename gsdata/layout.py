@@ -257,6 +257,10 @@ class Layout:
         """The head model tracking fits (FLAME files + model.json), copied in by the flame-model step."""
         return self.root / "models" / "flame"
 
+    def trainings_dir(self, subject: str) -> Path:
+        """Every model trained for the subject lives below this folder."""
+        return self.root / "training" / check_id("subject", subject)
+
     def training_dir(self, subject: str, model: str) -> Path:
         return self.root / "training" / check_id("subject", subject) / check_id("model", model)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from gsdata import schema
@@ -85,9 +86,20 @@ class SequenceMeta:
             flags=tuple(doc.get("flags", ())), audio=dict(doc.get("audio", {})))
 
 
+    @property
+    def frame_issues(self) -> list[tuple[str, FrameIssue]]:
+        """(camera, issue) for every frame issue, cameras in name order."""
+        return [(c, i) for c, f in sorted(self.frames.items()) for i in f.issues]
+
+
+def read_sequence_meta_file(path: Path) -> SequenceMeta:
+    """A meta.json, validated against its schema (errors name the file)."""
+    return SequenceMeta.from_json(schema.read(Path(path), "sequence-meta"))
+
+
 def read_sequence_meta(layout: Layout, subject: str, sequence: str) -> SequenceMeta:
     """The sequence's meta.json, validated against its schema (errors name the file)."""
-    return SequenceMeta.from_json(schema.read(layout.sequence_meta(subject, sequence), "sequence-meta"))
+    return read_sequence_meta_file(layout.sequence_meta(subject, sequence))
 
 
 def sequence_cameras(layout: Layout, subject: str, sequence: str) -> list[str]:

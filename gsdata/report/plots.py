@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gsdata.report.records import SequenceMeta, Word
+from gsdata.records.alignment import Word
+from gsdata.records.sequence import SequenceMeta
 
 WORDS_DPI = 100
 
@@ -58,24 +59,24 @@ def sync_plot(out: Path, meta: SequenceMeta, wav: Path) -> None:
     rate, audio = read_wav(wav)
     t = np.arange(len(audio)) / rate
     fig, (a_speech, a_sync) = plt.subplots(2, 1, figsize=(10, 3.6), sharex=True)
-    lo, hi = _envelope(audio[:, meta.speech_channel], 2000)
+    lo, hi = _envelope(audio[:, int(meta.audio["speech_channel"])], 2000)
     edges = np.linspace(0, t[-1] if len(t) else 0, len(lo))
     a_speech.fill_between(edges, lo, hi, color="#3465a4", lw=0)
     a_speech.set_ylabel("speech")
-    a_sync.plot(t, audio[:, meta.sync_channel], color="#555", lw=0.5)
+    a_sync.plot(t, audio[:, int(meta.audio["sync_channel"])], color="#555", lw=0.5)
     a_sync.set_ylabel("trigger")
     a_sync.set_xlabel("audio time (s)")
-    if meta.offset_s is not None:
-        drift = 1.0 + (meta.drift_ppm or 0.0) * 1e-6
-        frame_t = lambda f: meta.offset_s + f / meta.fps * drift  # noqa: E731
+    if meta.sync is not None:
+        offset, drift = meta.sync.offset_s, 1.0 + meta.sync.drift_ppm * 1e-6
+        frame_t = lambda f: offset + f / meta.fps * drift  # noqa: E731
         for ax in (a_speech, a_sync):
-            ax.axvline(meta.offset_s, color="#4e9a06", lw=1.5, label=f"video frame 0 at {meta.offset_s:.3f} s")
+            ax.axvline(offset, color="#4e9a06", lw=1.5, label=f"video frame 0 at {offset:.3f} s")
             ax.axvline(frame_t(meta.n_frames - 1), color="#4e9a06", lw=1, ls="--")
         for kind, colour in (("dropped", "#cc0000"), ("corrupt", "#f57900")):
-            frames = sorted({i.frame for i in meta.issues if i.kind == kind})
+            frames = sorted({i.frame for _, i in meta.frame_issues if i.kind == kind})
             for k, f in enumerate(frames):
                 a_sync.axvline(frame_t(f), color=colour, lw=1.2, label=f"{kind} frames" if k == 0 else None)
-        title = f"offset {meta.offset_s:.4f} s, drift {meta.drift_ppm or 0:.1f} ppm"
+        title = f"offset {offset:.4f} s, drift {meta.sync.drift_ppm:.1f} ppm"
     else:
         title = "no sync fit in meta.json"
     a_speech.set_title(title, fontsize=9)

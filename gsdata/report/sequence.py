@@ -9,11 +9,13 @@ from pathlib import Path
 from gsdata import schema
 from gsdata.errors import GsdataError
 from gsdata.layout import Layout
+from gsdata.records.alignment import read_words
+from gsdata.records.sequence import SequenceMeta, read_sequence_meta_file
 from gsdata.report import html as H
 from gsdata.report import plots
 from gsdata.report.assets import Assets
 from gsdata.report.config import ReportConfig
-from gsdata.report.records import SequenceMeta, StageReport, read_meta, read_words
+from gsdata.report.records import StageReport
 from gsdata.report.sections import ReportSummary, pictures, step_tables
 from gsdata.report.sheets import landmark_sheet, matte_sheet, sheet_frames
 from gsdata.rig import read_rig
@@ -40,15 +42,15 @@ def sequence_page(layout: Layout, s: str, q: str, reports: list[StageReport], as
     meta = None
     if meta_path.is_file():
         try:
-            meta = read_meta(meta_path)
+            meta = read_sequence_meta_file(meta_path)
         except GsdataError as e:
             summary.problems.append(str(e))
     if meta is not None:
-        body.append(f"<p>&ldquo;{H.esc(meta.text)}&rdquo; &middot; {meta.n_frames} frames at {meta.fps:g} fps, "
+        body.append(f"<p>&ldquo;{H.esc(meta.text or '')}&rdquo; &middot; {meta.n_frames} frames at {meta.fps:g} fps, "
                     f"cameras {H.esc(', '.join(meta.cameras))}</p>")
         wav = layout.audio_original(s, q)
         if wav.is_file():
-            part("Audio-video sync", wav, lambda: _sync(assets, meta, wav, key))
+            part("Audio-video sync", wav, lambda: _sync(assets, meta, meta_path, wav, key))
         frames = sheet_frames(meta.n_frames, config.sheet_frames)
         mattes = [layout.mattes_dir(s, q, c) for c in meta.cameras]
         part("Mattes", layout.sequence_dir(s, q) / "mattes",
@@ -100,11 +102,11 @@ def _sheet(assets: Assets, draw, name: str, caption: str, inputs: list[Path]) ->
     return [] if image is None else [H.figure(assets.image(image, name, caption))]
 
 
-def _sync(assets: Assets, meta: SequenceMeta, wav: Path, key: str) -> list[str]:
+def _sync(assets: Assets, meta: SequenceMeta, meta_path: Path, wav: Path, key: str) -> list[str]:
     path = assets.path(f"made/{key}__sync.png")
-    if not _fresh(path, wav, meta.path):
+    if not _fresh(path, wav, meta_path):
         plots.sync_plot(path, meta, wav)
-    issues = ", ".join(f"{i.camera} frame {i.frame} {i.kind}" for i in meta.issues) or "none"
+    issues = ", ".join(f"{c} frame {i.frame} {i.kind}" for c, i in meta.frame_issues) or "none"
     return [H.figure(assets.picture(path, f"{key}__sync.png", "speech and trigger channels; green: fitted video "
                                     "start and end; red: dropped frames, orange: corrupt frames")),
             f"<p>Frame issues: {H.esc(issues)}</p>"]

@@ -9,9 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from gsdata.errors import GsdataError
+from gsdata.geometry.camera import CalibratedCamera
 from gsdata.layout import Layout
-from gsdata.report.records import Camera, read_cameras, read_meta
-from gsdata.view.splats import Splats, read_splats
+from gsdata.media.splat_ply import SplatPly
+from gsdata.records.cameras import read_cameras_json
+from gsdata.records.sequence import read_sequence_meta
+from gsdata.view.splats import read_splats
 
 
 @dataclass(frozen=True)
@@ -30,11 +33,12 @@ class SequenceScene:
     sequence: str
     n_frames: int
     fps: float
-    cameras: list[Camera]
+    cameras: dict[str, CalibratedCamera]
+    """The calibrated cameras that filmed the sequence, by serial."""
     landmarks: np.ndarray | None
     """(T, 68, 3) metres (NaN where not triangulated)."""
     mesh: Mesh | None
-    splats: Splats | None
+    splats: SplatPly | None
     splats_file: Path | None
     notes: list[str]
     """What is absent and why (printed, and shown in the viewer's panel)."""
@@ -60,7 +64,7 @@ def _npz(path: Path, *keys: str) -> list[np.ndarray]:
 
 def avatar_ply(layout: Layout, subject: str) -> Path | None:
     """The newest point_cloud.ply a training run of the subject wrote."""
-    base = layout.root / "training" / subject
+    base = layout.trainings_dir(subject)
     found = sorted(base.glob("*/**/point_cloud.ply"), key=lambda p: p.stat().st_mtime) if base.is_dir() else []
     return found[-1] if found else None
 
@@ -68,10 +72,11 @@ def avatar_ply(layout: Layout, subject: str) -> Path | None:
 def load_scene(layout: Layout, subject: str, sequence: str) -> SequenceScene:
     s, q = subject, sequence
     notes: list[str] = []
-    meta = read_meta(layout.sequence_meta(s, q))
-    cameras: list[Camera] = []
+    meta = read_sequence_meta(layout, s, q)
+    cameras: dict[str, CalibratedCamera] = {}
     if layout.cameras_file(s).is_file():
-        cameras = [c for c in read_cameras(layout.cameras_file(s)) if c.serial in meta.cameras]
+        cameras = {serial: c for serial, c in sorted(read_cameras_json(layout.cameras_file(s)).items())
+                   if serial in meta.cameras}
     else:
         notes.append(f"no calibration ({layout.cameras_file(s)}): run `gsdata calibrate`")
     landmarks = None
@@ -87,5 +92,5 @@ def load_scene(layout: Layout, subject: str, sequence: str) -> SequenceScene:
     ply = avatar_ply(layout, s)
     splats = read_splats(ply) if ply is not None else None
     if ply is None:
-        notes.append(f"no trained avatar (no point_cloud.ply under {layout.root / 'training' / s})")
+        notes.append(f"no trained avatar (no point_cloud.ply under {layout.trainings_dir(s)})")
     return SequenceScene(s, q, meta.n_frames, meta.fps, cameras, landmarks, mesh, splats, ply, notes)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from gsdata.geometry.camera import CalibratedCamera
 from gsdata.geometry.pose import quaternion_from_rotation
 from gsdata.layout import Layout
 from gsdata.view.config import ViewConfig
@@ -29,7 +30,7 @@ class Viewer:
         self.layout, self.scene, self.config = layout, scene, config
         self.server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
         self.server.on_client_connect(lambda client: _say(f"client {client.client_id} connected"))
-        self.frustums = {c.serial: self._frustum(c) for c in scene.cameras}
+        self.frustums = {serial: self._frustum(serial, c) for serial, c in scene.cameras.items()}
         self._aim()
         self.mesh = self.landmarks = self.splats = None
         n = max(scene.n_frames, 1)
@@ -45,10 +46,10 @@ class Viewer:
 
     def _aim(self) -> None:
         """World up from the cameras' (OpenCV: y down) axes; the first view from behind the rig, at its target."""
-        cams = self.scene.cameras
+        cams = list(self.scene.cameras.values())
         if not cams:
             return
-        up = -np.mean([c.world_2_cam[1, :3] for c in cams], axis=0)
+        up = -np.mean([c.world_2_cam.matrix[1, :3] for c in cams], axis=0)
         up /= max(float(np.linalg.norm(up)), 1e-9)
         centres = np.array([c.centre for c in cams])
         target = (self.scene.mesh.vertices[0].mean(axis=0) if self.scene.mesh is not None
@@ -59,11 +60,11 @@ class Viewer:
         camera.look_at = tuple(float(x) for x in target)
         camera.position = tuple(float(x) for x in target + 1.8 * (centres.mean(axis=0) - target) + 0.3 * up)
 
-    def _frustum(self, camera):
-        cam_2_world = np.linalg.inv(camera.world_2_cam)
+    def _frustum(self, serial: str, camera: CalibratedCamera):
+        cam_2_world = camera.world_2_cam.as_cam_2_world().matrix
         fy = camera.K[1, 1]
         return self.server.scene.add_camera_frustum(
-            f"/cameras/{camera.serial}", fov=float(2 * np.arctan(camera.height / (2 * fy))),
+            f"/cameras/{serial}", fov=float(2 * np.arctan(camera.height / (2 * fy))),
             aspect=camera.width / camera.height, scale=self.config.frustum_scale,
             thickness=self.config.frustum_scale / 40,
             wxyz=quaternion_from_rotation(cam_2_world[:3, :3]), position=cam_2_world[:3, 3])
@@ -101,7 +102,7 @@ class Viewer:
         mesh = (f"mesh {s.mesh.vertices.shape[1]} vertices x {len(s.mesh.frames)} frames" if self.mesh is not None
                 else "no mesh")
         lmk = f"{len(s.landmarks[0])} landmarks" if self.landmarks is not None else "no landmarks"
-        splats = f"{len(s.splats.xyz)} splats from {s.splats_file}" if self.splats is not None else "no splats"
+        splats = f"{len(s.splats.means)} splats from {s.splats_file}" if self.splats is not None else "no splats"
         return f"scene {s.subject}/{s.sequence}: {len(self.frustums)} cameras, {mesh}, {lmk}, {splats}"
 
     def run(self) -> None:

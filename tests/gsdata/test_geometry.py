@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import torch
 
+from gsdata.geometry.binding import face_frames, face_frames_torch
 from gsdata.geometry.camera import pyramid_intrinsics
 from gsdata.geometry.lens import distort, distort_torch, project_camera_points
 from gsdata.geometry.rotation import rodrigues, rodrigues_torch, rotation_to_rvec
@@ -54,3 +55,19 @@ def test_pyramid_intrinsics_follow_area_averaging() -> None:
     # pixel centre 319.5 of the full image is the boundary between small pixels 159 and 160
     assert small[0, 0] == 400.0 and small[0, 2] == 159.5 and small[1, 2] == 109.5
     np.testing.assert_array_equal(pyramid_intrinsics(K, 1), K)
+
+
+def test_binding_frame_twins_agree_and_follow_gaussian_avatars() -> None:
+    rng = np.random.default_rng(3)
+    vertices = rng.normal(size=(30, 3))
+    faces = rng.choice(30, size=(40, 3), replace=True)
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+    R, k, T = face_frames(vertices, faces)
+    Rt, kt, Tt = face_frames_torch(torch.as_tensor(vertices)[None], torch.as_tensor(faces))
+    assert np.allclose(Rt[0].numpy(), R) and np.allclose(kt[0].numpy(), k) and np.allclose(Tt[0].numpy(), T)
+    assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-9) and np.allclose(np.linalg.det(R), 1.0)
+    # a0 runs along the first edge, a1 is the face normal, k is the mean of the base and the height
+    tri = np.array([[0.0, 0, 0], [2, 0, 0], [0, 4, 0]])
+    R1, k1, T1 = face_frames(tri, np.array([[0, 1, 2]]))
+    assert np.allclose(R1[0][:, 0], [1, 0, 0]) and np.allclose(R1[0][:, 1], [0, 0, 1]) and np.isclose(k1[0], 3.0)
+    assert np.allclose(T1[0], [2 / 3, 4 / 3, 0])

@@ -17,10 +17,12 @@ import numpy as np
 import pytest
 from browser import chrome, screenshot
 
+from gsdata.geometry.binding import face_frames
 from gsdata.layout import Layout
-from gsdata.report.records import read_cameras, read_meta
+from gsdata.records.cameras import read_cameras_json
+from gsdata.records.sequence import read_sequence_meta
 from gsdata.view.scene import avatar_ply
-from gsdata.view.splats import face_frames, posed, read_splats
+from gsdata.view.splats import posed, read_splats
 
 START_S = 120
 
@@ -54,8 +56,8 @@ def _wait_for(q: queue.Queue, text: str, seen: list[str]) -> str:
 def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: Path):
     root = demo_run / "data"
     layout = Layout(root)
-    meta = read_meta(layout.sequence_meta("S1", "SA1"))
-    cameras = [c for c in read_cameras(layout.cameras_file("S1")) if c.serial in meta.cameras]
+    meta = read_sequence_meta(layout, "S1", "SA1")
+    cameras = [c for c in read_cameras_json(layout.cameras_file("S1")) if c in meta.cameras]
     port = _free_port()
     exe = Path(sys.executable).with_name("gsdata")
     proc = subprocess.Popen([str(exe), "view", str(root), "--port", str(port)], stdout=subprocess.PIPE,
@@ -124,7 +126,7 @@ def test_splats_ride_on_their_faces(tmp_path: Path):
 
 
 def test_the_viewer_scene_holds_a_handle_per_thing_and_follows_the_slider(tmp_path: Path):
-    from gsdata.report.records import Camera
+    from gsdata.geometry.camera import CalibratedCamera, opencv_pose
     from gsdata.view.config import ViewConfig
     from gsdata.view.scene import Mesh, SequenceScene
     from gsdata.view.server import Viewer
@@ -132,7 +134,8 @@ def test_the_viewer_scene_holds_a_handle_per_thing_and_follows_the_slider(tmp_pa
     K = np.array([[500.0, 0, 320], [0, 500, 220], [0, 0, 1]])
     w2c = np.eye(4)
     w2c[2, 3] = 1.0
-    cameras = [Camera("cam0", 640, 440, K, w2c), Camera("cam1", 640, 440, K, w2c @ np.diag([-1.0, 1, -1, 1]))]
+    cameras = {"cam0": CalibratedCamera(640, 440, K, np.zeros(5), opencv_pose(w2c)),
+               "cam1": CalibratedCamera(640, 440, K, np.zeros(5), opencv_pose(w2c @ np.diag([-1.0, 1, -1, 1])))}
     vertices = np.zeros((3, 4, 3), np.float32)
     vertices[:, 1, 0] = vertices[:, 2, 1] = vertices[:, 3, 2] = 0.1
     vertices[2] += 0.5  # the last frame moves
