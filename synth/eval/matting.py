@@ -9,11 +9,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from capture.ingest.source import source_of
 from gsdata.layout import Layout
+from gsdata.media.image import read_alpha
 from gsdata.records.sequence import read_sequence_meta
 from gsdata.step import ItemFilter
 from synth.truth import TruthLayout
@@ -38,10 +38,10 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
                     ours_path, true_path = layout.matte(subject, q, camera, k), truth.matte(take.take, camera, k)
                     if not ok or not true_path.exists():
                         continue
-                    true = cv2.imread(str(true_path), cv2.IMREAD_UNCHANGED).astype(np.float64) / 65535.0
-                    ours = cv2.imread(str(ours_path), cv2.IMREAD_UNCHANGED) if ours_path.exists() else None
-                    # a missing matte counts as all background
-                    alpha = np.zeros_like(true) if ours is None else ours.astype(np.float64) / 255.0
+                    true = read_alpha(true_path).astype(np.float64)
+                    ours = read_alpha(ours_path)
+                    # a missing (or undecodable) matte counts as all background
+                    alpha = np.zeros_like(true) if ours is None else ours.astype(np.float64)
                     err = np.abs(alpha - true)
                     abs_sum += err.sum()
                     pixels += err.size

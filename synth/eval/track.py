@@ -19,6 +19,7 @@ import numpy as np
 from capture.ingest.source import source_of
 from gsdata.geometry.camera import pyramid_intrinsics
 from gsdata.layout import Layout
+from gsdata.media.image import read_alpha
 from gsdata.records.cameras import read_cameras_json
 from gsdata.step import ItemFilter
 from synth.eval.landmarks import world_alignment
@@ -55,10 +56,10 @@ def _silhouette_iou(vertices: np.ndarray, faces: np.ndarray, camera, truth: Trut
     out = []
     for i, t in enumerate(frames):
         path = truth.matte(take, serial, int(t))
-        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if raw is None:
+        full = read_alpha(path)
+        if full is None:
             continue
-        alpha = cv2.resize(raw.astype(np.float32) / np.iinfo(raw.dtype).max, (w, h), interpolation=cv2.INTER_AREA)
+        alpha = cv2.resize(full, (w, h), interpolation=cv2.INTER_AREA)
         cam = torch.from_numpy((vertices[i] @ w2c[:3, :3].T + w2c[:3, 3]).astype(np.float32))
         frags = rasterize(cam, f, K, h, w, pixel_center=0.0)
         mask = np.zeros(h * w, bool)
