@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -60,6 +62,23 @@ def _stream(pipe: IO[str], log: IO[str], echo: IO[str] | None, keep: list[str]) 
             echo.flush()
 
 
+def _stop_group(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """SIGTERM the command's process group (a running step cleans up its staging), then SIGKILL what is
+    left of it: a leader that ignored the signal, or pool workers that outlived it."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
 def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) -> tuple[CommandResult, str]:
     """Run `gsdata ARGV`: its stderr (progress, warnings, summary) goes to the terminal as it comes and to
     LOG_DIR/NAME.log; its stdout (machine output) to the log only, and is returned."""
@@ -67,13 +86,18 @@ def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) ->
     out_lines: list[str] = []
     err_lines: list[str] = []
     with open(log_dir / f"{name}.log", "w") as log:
+        # its own process group, so that the command's pool workers go with it if the demo is stopped
         proc = subprocess.Popen([_gsdata(), *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                bufsize=1)
-        err = threading.Thread(target=_stream, args=(proc.stderr, log, sys.stderr if echo else None, err_lines))
-        err.start()
-        _stream(proc.stdout, log, None, out_lines)
-        err.join()
-        returncode = proc.wait()
+                                bufsize=1, start_new_session=True)
+        try:
+            err = threading.Thread(target=_stream, args=(proc.stderr, log, sys.stderr if echo else None, err_lines))
+            err.start()
+            _stream(proc.stdout, log, None, out_lines)
+            err.join()
+            returncode = proc.wait()
+        except BaseException:
+            _stop_group(proc)
+            raise
     seconds = time.monotonic() - start
     stderr = "".join(err_lines)
     not_built = returncode == NOT_BUILT and "not built yet" in stderr

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
+
+import pytest
 
 from gsdata.demo import recording_matches, run_command
 
@@ -26,3 +29,44 @@ def test_the_recording_is_reused_only_with_the_same_settings(tmp_path: Path):
     assert not recording_matches(tmp_path, 3, 1, 1, "all")
     (tmp_path / "synth-rig.json").write_text("{")
     assert not recording_matches(tmp_path, 3, 1, 0, "all")
+
+
+def test_a_stopped_demo_takes_its_command_and_the_command_children_with_it(tmp_path: Path, monkeypatch):
+    """A demo killed by a test timeout or Ctrl-C must not leave `gsdata run` and its pool workers running."""
+    import signal
+
+    from gsdata import demo
+
+    fake = tmp_path / "gsdata"
+    fake.write_text("#!/bin/sh\nsleep 300 &\necho $! > \"$1\"\nwait\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(demo, "_gsdata", lambda: str(fake))
+    pid_file = tmp_path / "child.pid"
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    signal.alarm(2)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            demo.run_command("fake", [str(pid_file)], tmp_path, echo=False)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    child = int(pid_file.read_text())
+    for _ in range(50):
+        if not _alive(child):
+            break
+        time.sleep(0.1)
+    else:
+        raise AssertionError(f"the command's child {child} still runs")
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie waiting for its reaper counts as gone)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
