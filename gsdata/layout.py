@@ -122,6 +122,10 @@ class Layout:
     def capture_image(self, subject: str, kind: str, camera: str, index: int, ext: str = "png") -> Path:
         return self.capture_dir(subject, kind) / check_id("camera", camera) / f"{index:05d}.{ext}"
 
+    def consent_file(self, subject: str) -> Path:
+        """The subject's consent record (consent): which release parts may be published, until when, licence."""
+        return self.subject_dir(subject) / "consent.json"
+
     def splits_file(self, subject: str) -> Path:
         """Avatar / train / val / test sequence lists."""
         return self.subject_dir(subject) / "splits.json"
@@ -265,6 +269,26 @@ class Layout:
 
     def release_manifest(self, version: str) -> Path:
         return self.release_dir(version) / "manifest.json"
+
+    def release_signature(self, version: str) -> Path:
+        """The ed25519 signature of the release manifest's bytes (when a signing key is configured)."""
+        return self.release_dir(version) / "manifest.json.sig"
+
+    def release_datasheet(self, version: str) -> Path:
+        return self.release_dir(version) / "DATASHEET.md"
+
+    def release_croissant(self, version: str) -> Path:
+        """The Croissant JSON-LD description of the release."""
+        return self.release_dir(version) / "croissant.json"
+
+    @property
+    def releases_dir(self) -> Path:
+        return self.root / "release"
+
+    @property
+    def extract_state_dir(self) -> Path:
+        """What `gsdata release extract` into this root keeps between runs: staged archives, done markers."""
+        return self.state_dir / "extract"
 
     # -- enumeration -------------------------------------------------------------------------
     def subjects(self) -> list[str]:

@@ -32,6 +32,7 @@ KINDS = (
     "splits",
     "stage-report",
     "release-manifest",
+    "consent",
     "run",
 )
 

@@ -27,7 +27,7 @@ def expected_kind(rel: str) -> str | None:
         return None
     if len(parts) == 3:
         return {"rig.json": "rig", "manifest.json": "ingest-manifest", "splits.json": "splits",
-                "source.json": "ingest-source"}.get(name)
+                "source.json": "ingest-source", "consent.json": "consent"}.get(name)
     if parts[2:] == ["calibration", "cameras.json"]:
         return "cameras"
     if parts[2:] == ["calibration", "color_calibration.json"]:
