@@ -53,10 +53,16 @@ def unsafe_name(name: str) -> str:
     return ""
 
 
-def _inside(target: Path, final: Path) -> bool:
-    real = os.path.realpath(target)
-    parent = os.path.realpath(final.parent)
-    return parent == real or parent.startswith(real + os.sep)
+def _inside(target: Path, rel: str) -> bool:
+    """No folder between `target` and the member's place is a link (checked before any is created)."""
+    folder = target
+    for part in rel.split("/")[:-1]:
+        folder = folder / part
+        if folder.is_symlink():
+            return False
+        if not folder.exists():
+            return True
+    return True
 
 
 def extract_release(directory: Path, target: Path, parts: tuple[str, ...], max_bytes: int,
@@ -116,10 +122,11 @@ def _extract(path: Path, entry: ArchiveEntry, layout: Layout) -> int:
     try:
         _stage(path, entry, stage)
         for m in entry.members:
+            if not _inside(layout.root, m.path):
+                raise Refused(f"{entry.path}: member {m.path!r}: its folder leads outside {layout.root} (a link)")
+        for m in entry.members:
             final = layout.root / m.path
             final.parent.mkdir(parents=True, exist_ok=True)
-            if not _inside(layout.root, final):
-                raise Refused(f"{entry.path}: member {m.path!r}: its folder leads outside {layout.root} (a link)")
             os.replace(stage / m.path, final)
     finally:
         atomic.remove_tree(stage)

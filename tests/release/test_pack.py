@@ -3,49 +3,16 @@ consent, the synthetic-tracking refusal, signatures and the Croissant descriptio
 
 from __future__ import annotations
 
-import dataclasses
-import datetime as dt
 import json
 import tarfile
 from pathlib import Path
 
 import pytest
-from conftest import make_toy_root
+from release_roots import consent, manifest, release, root
 
 from gsdata import schema
 from gsdata.errors import GsdataError
-from gsdata.layout import Layout
-from gsdata.release.config import PackConfig, ReleaseConfig
-from gsdata.release.pack import build_release
 from gsdata.release.verify import verify_release
-
-TODAY = dt.date(2026, 12, 17)
-
-
-def consent(layout: Layout, subject: str, status: str = "granted", parts=("all",), until: str | None = None) -> None:
-    schema.write(layout.consent_file(subject), "consent", {"subject": subject, "status": status, "parts": list(parts),
-                                                             "licence": "CC-BY-NC-4.0", "until": until,
-                                                             "recorded": "2026-01-02"})
-
-
-def root(tmp_path: Path) -> Layout:
-    layout = make_toy_root(tmp_path / "root")
-    for s in ("S1", "S2"):
-        for q in ("SEQ1", "SEQ2"):
-            wav = layout.audio_speech(s, q)
-            wav.parent.mkdir(parents=True, exist_ok=True)
-            wav.write_bytes(b"RIFF" + bytes(range(256)) * 40)
-    consent(layout, "S1")
-    return layout
-
-
-def release(layout: Layout, version: str, **changes) -> object:
-    pack = dataclasses.replace(PackConfig(), **changes.pop("pack", {}))
-    return build_release(layout, ReleaseConfig(pack=pack, **changes), version, today=TODAY)
-
-
-def manifest(layout: Layout, version: str) -> dict:
-    return json.loads(layout.release_manifest(version).read_text())
 
 
 def test_archives_are_byte_reproducible_posix_tars(tmp_path: Path) -> None:
