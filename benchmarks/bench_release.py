@@ -1,0 +1,119 @@
+"""Release throughput and memory.
+
+Throughput: MB/s of packing a root of incompressible frames (stored tars, as JPEG parts are) against GNU
+`tar` writing the same files (sorted, fixed owner and mtime, ustar), and of `gsdata release verify` against
+`sha256sum` over the same archives, all in the same run on the same (page-cached) files; wall and CPU
+seconds both (the machine is shared). Goal: ratios >= 0.8.
+Memory: peak RSS of a process that packs and verifies as the input doubles twice (goal: flat).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+FRAME_BYTES = 256 * 1024
+SIZES_MB = (64, 128, 256)
+
+
+def _root(path: Path, megabytes: int):
+    """A root of one consenting subject whose sequences hold `megabytes` of random frames at /2."""
+    from gsdata import schema
+    from gsdata.dataset import init_root
+    from gsdata.rig import AudioChannel, Rig, RigCamera, write_rig
+
+    layout = init_root(path)
+    cams = ("c0", "c1", "c2", "c3")
+    write_rig(layout.rig_file("S1"), Rig("bench", 30.0, 3.0, tuple(RigCamera(c, 64, 64) for c in cams), 16000,
+                                         (AudioChannel(0, "speech"),)))
+    schema.write(layout.consent_file("S1"), "consent", {"subject": "S1", "status": "granted", "parts": ["all"],
+                                                          "licence": "CC-BY-4.0", "until": None, "recorded": "2026-01-01"})
+    n = megabytes * 2**20 // FRAME_BYTES
+    for i in range(n):
+        q, c, k = f"SEQ{i % 8}", cams[(i // 8) % 4], i // 32
+        img = layout.image("S1", q, c, k, 2)
+        img.parent.mkdir(parents=True, exist_ok=True)
+        img.write_bytes(os.urandom(FRAME_BYTES))
+    return layout
+
+
+def _child(cmd: list[str], **kw) -> tuple[float, float, int]:
+    """(wall s, CPU s, peak RSS bytes) of a command."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, **kw)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - start
+    if status != 0:
+        raise RuntimeError(f"{cmd[0]} failed: {proc.stderr.read().decode()[-2000:]}")
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024
+
+
+def _pack_and_verify(root: Path, version: str) -> dict:
+    """Time build_release and verify_release in this process (imports done before)."""
+    from gsdata.layout import Layout
+    from gsdata.release.config import ReleaseConfig
+    from gsdata.release.pack import build_release
+    from gsdata.release.verify import verify_release
+
+    layout = Layout(root)
+    w, c = time.perf_counter(), time.process_time()
+    build_release(layout, ReleaseConfig(parts=("images_ds2",)), version)
+    pack = (time.perf_counter() - w, time.process_time() - c)
+    w, c = time.perf_counter(), time.process_time()
+    verdict = verify_release(layout.release_dir(version))
+    verify = (time.perf_counter() - w, time.process_time() - c)
+    if not verdict.ok:
+        raise RuntimeError(f"verify failed: {verdict.problems[:3]}")
+    return {"pack": pack, "verify": verify}
+
+
+def _throughput(tmp: Path) -> dict:
+    import mlcroissant  # noqa: F401  (its import, seconds, is not packing)
+
+    tmp.mkdir(parents=True, exist_ok=True)
+    layout = _root(tmp / "root", SIZES_MB[-1])
+    files = sorted(str(p.relative_to(layout.root)) for p in layout.subjects_dir.rglob("*.jpg"))
+    (tmp / "list").write_text("\n".join(files) + "\n")
+    mb = sum((layout.root / f).stat().st_size for f in files) / 1e6
+    tar = _child(["tar", "--sort=name", "--mtime=@0", "--owner=0", "--group=0", "--numeric-owner", "--format=ustar",
+                  "-cf", str(tmp / "baseline.tar"), "-C", str(layout.root), "-T", str(tmp / "list")])
+    ours = _pack_and_verify(layout.root, "v1")
+    archives = sorted(str(p) for p in layout.release_dir("v1").rglob("*.tar"))
+    sha = _child(["sha256sum", *archives])
+    out = {"input_mb": round(mb, 1), "archives": len(archives)}
+    for name, (wall, cpu), (bw, bc, _), base in (("pack", ours["pack"], tar, "tar"),
+                                                 ("verify", ours["verify"], sha, "sha256sum")):
+        out[name] = {"mb_s_wall": round(mb / wall, 1), "mb_s_cpu": round(mb / cpu, 1),
+                     f"{base}_mb_s_wall": round(mb / bw, 1), f"{base}_mb_s_cpu": round(mb / bc, 1),
+                     "ratio_wall": round(bw / wall, 3), "ratio_cpu": round(bc / cpu, 3)}
+    return out
+
+
+def _memory(tmp: Path) -> dict:
+    code = ("import sys; from benchmarks.bench_release import _pack_and_verify; "
+            "_pack_and_verify(__import__('pathlib').Path(sys.argv[1]), 'v1')")
+    out = {}
+    for mb in SIZES_MB:
+        layout = _root(tmp / f"mem{mb}", mb)
+        _, _, peak = _child([sys.executable, "-c", code, str(layout.root)], cwd=Path(__file__).parent.parent)
+        out[f"{mb}MB"] = round(peak / 2**20, 1)
+    out["peak_rss_ratio"] = round(out[f"{SIZES_MB[-1]}MB"] / out[f"{SIZES_MB[0]}MB"], 3)
+    return out
+
+
+def main() -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench_release_") as tmp:
+        results = _throughput(Path(tmp) / "t")
+        results["peak_rss_mb"] = _memory(Path(tmp) / "m")
+    results["goals"] = {"ratio": ">= 0.8", "peak_rss_ratio": "~1.0 as the input grows x4"}
+    return results
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(main(), indent=2))
