@@ -1,9 +1,10 @@
 """Release throughput and memory.
 
 Throughput: MB/s of packing a root of incompressible frames (stored tars, as JPEG parts are) against GNU
-`tar` writing the same files (sorted, fixed owner and mtime, ustar), and of `gsdata release verify` against
-`sha256sum` over the same archives, all in the same run on the same (page-cached) files; wall and CPU
-seconds both (the machine is shared). Goal: ratios >= 0.8.
+`tar` writing the same files (sorted, fixed owner and mtime, ustar), and against what the shell needs for
+the same manifest ('shell': `sha256sum` of the files, that `tar`, `sha256sum` of the tar); and of `gsdata release
+verify` (archive and member hashes) against `sha256sum` over the same archives. All in the same run on
+the same (page-cached) files; wall and CPU seconds both (the machine is shared). Goal: ratios >= 0.8.
 Memory: peak RSS of a process that packs and verifies as the input doubles twice (goal: flat).
 """
 
@@ -31,7 +32,8 @@ def _root(path: Path, megabytes: int):
     write_rig(layout.rig_file("S1"), Rig("bench", 30.0, 3.0, tuple(RigCamera(c, 64, 64) for c in cams), 16000,
                                          (AudioChannel(0, "speech"),)))
     schema.write(layout.consent_file("S1"), "consent", {"subject": "S1", "status": "granted", "parts": ["all"],
-                                                          "licence": "CC-BY-4.0", "until": None, "recorded": "2026-01-01"})
+                                                          "licence": "CC-BY-4.0", "until": None,
+                                                          "recorded": "2026-01-01"})
     n = megabytes * 2**20 // FRAME_BYTES
     for i in range(n):
         q, c, k = f"SEQ{i % 8}", cams[(i // 8) % 4], i // 32
@@ -84,13 +86,19 @@ def _throughput(tmp: Path) -> dict:
     ours = _pack_and_verify(layout.root, "v1")
     archives = sorted(str(p) for p in layout.release_dir("v1").rglob("*.tar"))
     sha = _child(["sha256sum", *archives])
-    out = {"input_mb": round(mb, 1), "archives": len(archives)}
-    for name, (wall, cpu), (bw, bc, _), base in (("pack", ours["pack"], tar, "tar"),
-                                                 ("verify", ours["verify"], sha, "sha256sum")):
-        out[name] = {"mb_s_wall": round(mb / wall, 1), "mb_s_cpu": round(mb / cpu, 1),
-                     f"{base}_mb_s_wall": round(mb / bw, 1), f"{base}_mb_s_cpu": round(mb / bc, 1),
-                     "ratio_wall": round(bw / wall, 3), "ratio_cpu": round(bc / cpu, 3)}
-    return out
+    files_sha = _child(["sha256sum", *files], cwd=layout.root)
+    tar_sha = _child(["sha256sum", str(tmp / "baseline.tar")])
+    shell = (tar[0] + files_sha[0] + tar_sha[0], tar[1] + files_sha[1] + tar_sha[1])
+    return {"input_mb": round(mb, 1), "archives": len(archives),
+            "pack": {**_rates(mb, ours["pack"], "tar", tar), **_rates(mb, ours["pack"], "shell", shell)},
+            "verify": _rates(mb, ours["verify"], "sha256sum", sha)}
+
+
+def _rates(mb: float, ours: tuple[float, ...], name: str, base: tuple[float, ...]) -> dict:
+    """MB/s of ours and of a baseline, wall and CPU, and their ratios (ours / baseline speed)."""
+    return {"mb_s_wall": round(mb / ours[0], 1), "mb_s_cpu": round(mb / ours[1], 1),
+            f"{name}_mb_s_wall": round(mb / base[0], 1), f"{name}_mb_s_cpu": round(mb / base[1], 1),
+            f"ratio_wall_vs_{name}": round(base[0] / ours[0], 3), f"ratio_cpu_vs_{name}": round(base[1] / ours[1], 3)}
 
 
 def _memory(tmp: Path) -> dict:

@@ -8,6 +8,7 @@ import hashlib
 import os
 import tarfile
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,18 +96,26 @@ def _info(name: str, size: int) -> tarfile.TarInfo:
 
 def write_volume(out: Path, files: list[tuple[str, Path]], zstd_level: int | None) -> Written:
     """Write `files` ((member name, source path), in the order given) as one tar volume at `out`
-    (via a temporary name, renamed when complete); zstd_level None stores it uncompressed."""
+    (via a temporary name, renamed when complete); zstd_level None stores it uncompressed.
+
+    The ustar headers come from tarfile; the data is copied here in 1 MiB chunks, each hashed for its
+    member and (as archive bytes) for the volume in the same pass, so every byte is read once."""
     import zstandard
 
     tmp = out.with_name(f".{out.name}.partial")
     members: list[Member] = []
-    with open(tmp, "wb") as raw:
+    buffers = (memoryview(bytearray(CHUNK)), memoryview(bytearray(CHUNK)))
+    with open(tmp, "wb") as raw, ThreadPoolExecutor(1) as pool:
         sink = HashingWriter(raw)
         stream = (zstandard.ZstdCompressor(level=zstd_level, write_checksum=True).stream_writer(sink, closefd=False)
                   if zstd_level is not None else sink)
-        with tarfile.open(fileobj=stream, mode="w|", format=tarfile.USTAR_FORMAT) as tar:  # type: ignore[arg-type]
-            for name, src in files:
-                members.append(_add(tar, name, src))
+        offset = 0
+        for name, src in files:
+            member, length = _add(stream, name, src, buffers, pool)
+            members.append(member)
+            offset += length
+        end = 2 * _BLOCK + (-(offset + 2 * _BLOCK) % _RECORD)  # what tarfile writes on close
+        stream.write(bytes(end))
         if stream is not sink:
             stream.close()
         raw.flush()
@@ -115,17 +124,42 @@ def write_volume(out: Path, files: list[tuple[str, Path]], zstd_level: int | Non
     return Written(sink.size, sink.sha.hexdigest(), tuple(members))
 
 
-def _add(tar: tarfile.TarFile, name: str, src: Path) -> Member:
+def _add(stream: HashingWriter, name: str, src: Path, buffers: tuple[memoryview, memoryview],
+         pool: ThreadPoolExecutor) -> tuple[Member, int]:
+    """Header, data and padding of one member; (the member, tar bytes written). The member's hash runs on
+    `pool` while this thread writes (and hashes, as archive bytes) the same chunk: hashlib releases the
+    GIL, so the two hashes share the cores; with two buffers a read waits only for the hash of the chunk
+    before last."""
     with open(src, "rb") as fh:
         size = os.fstat(fh.fileno()).st_size
-        reader = HashingReader(fh)
         try:
-            tar.addfile(_info(name, size), reader)  # type: ignore[arg-type]
+            header = _info(name, size).tobuf(tarfile.USTAR_FORMAT, "utf-8", "strict")
         except ValueError as exc:  # a name ustar cannot hold
             raise GsdataError(f"{src}: cannot be archived as {name!r}: {exc}") from exc
-        except OSError as exc:
-            raise GsdataError(f"{src}: changed while it was being archived ({exc})") from exc
-    return Member(name, size, reader.sha.hexdigest())
+        stream.write(header)
+        sha = hashlib.sha256()
+        pending: list[Future | None] = [None, None]
+        left, i = size, 0
+        while left:
+            slot = i % 2
+            if pending[slot] is not None:
+                pending[slot].result()  # type: ignore[union-attr]
+            n = fh.readinto(buffers[slot][:min(CHUNK, left)])
+            if not n:
+                raise GsdataError(f"{src}: shrank while it was being archived ({size - left} of {size} bytes)")
+            chunk = buffers[slot][:n]
+            pending[slot] = pool.submit(sha.update, chunk)  # one worker: chunks are hashed in order
+            stream.write(chunk)
+            left -= n
+            i += 1
+        for job in pending:
+            if job is not None:
+                job.result()
+        if fh.read(1):
+            raise GsdataError(f"{src}: grew while it was being archived (beyond {size} bytes)")
+    pad = -size % _BLOCK
+    stream.write(bytes(pad))
+    return Member(name, size, sha.hexdigest()), len(header) + size + pad
 
 
 def hash_file(path: Path) -> tuple[int, str]:

@@ -122,3 +122,16 @@ def test_croissant_description_validates_and_lists_every_archive(tmp_path: Path)
     path.write_text(json.dumps(doc))
     with pytest.raises(GsdataError, match="(?s)croissant.json: not valid Croissant.*no-such-files"):
         validate_croissant(path)
+
+
+def test_member_hashes_of_files_spanning_several_chunks(tmp_path: Path) -> None:
+    import hashlib
+    import os
+
+    layout = root(tmp_path)
+    big = layout.image("S1", "SEQ1", "cam0", 7)
+    big.write_bytes(os.urandom(3 * (1 << 20) + 12345))  # four 1 MiB chunks, the last partial
+    out = release(layout, "v1")
+    member = next(m for a in out.archives for m in a.members if m.path == layout.relative(big))
+    assert member.sha256 == hashlib.sha256(big.read_bytes()).hexdigest() and member.size == big.stat().st_size
+    assert verify_release(layout.release_dir("v1")).ok
