@@ -62,8 +62,8 @@ def subject_facts(layout: Layout, subject: str) -> SubjectFacts:
     return facts
 
 
-def _fmt(values: set[Any]) -> str:
-    return ", ".join(str(v) for v in sorted(values)) or "unknown"
+def _fmt(values: set[Any], none: str = "unknown") -> str:
+    return ", ".join(str(v) for v in sorted(values)) or none
 
 
 def datasheet(layout: Layout, config: ReleaseConfig, body: dict[str, Any]) -> str:
@@ -84,8 +84,9 @@ def datasheet(layout: Layout, config: ReleaseConfig, body: dict[str, Any]) -> st
     for f in facts:
         splits = "/".join(str(f.splits.get(k, 0)) for k in ("avatar", "train", "val", "test")) if f.splits else "none"
         sizes = _fmt({f"{w}x{h}" for w, h in f.sizes})
+        model = _fmt(f.tracking_models, "not tracked")
         lines.append(f"| {f.subject} | {f.sequences} | {f.seconds / 60:.2f} | {f.cameras} | {sizes} | {_fmt(f.fps)} "
-                     f"| {_fmt(f.audio_rates)} (16000 speech channel) | {splits} | {_fmt(f.tracking_models)} |")
+                     f"| {_fmt(f.audio_rates)} (16000 speech channel) | {splits} | {model} |")
     lines += ["", "## Known defects", ""]
     defects = [f"- {f.subject}: " + ", ".join(f"{n} {k}" for k, n in sorted(f.defects.items()))
                for f in facts if f.defects]
