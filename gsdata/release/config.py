@@ -60,4 +60,6 @@ class ReleaseConfig:
     max_extract_bytes: int = 2_000_000_000_000
     """extract: most bytes one run may write (a hostile manifest cannot fill the disk)."""
     pack: PackConfig = field(default_factory=PackConfig)
+    """How archives are cut and compressed."""
     describe: DescribeConfig = field(default_factory=DescribeConfig)
+    """What the datasheet and the Croissant description say beyond the metadata."""
