@@ -21,6 +21,8 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
                         help="verify / extract: the release folder (ROOT/release/VERSION); keygen: the key file")
     parser.add_argument("--version", dest="release_version", metavar="VERSION", help="pack: the version to write")
     parser.add_argument("--to", type=Path, metavar="ROOT", help="extract: the root to extract into")
+    parser.add_argument("--extracted", type=Path, metavar="ROOT", help="verify: check the files of ROOT, extracted "
+                        "from DIR (the members of the archives of --parts), instead of the archives")
     parser.add_argument("--public-key", metavar="HEX", help="verify / extract: the trusted ed25519 public key "
                         "(hex, or a file holding it); without it a signature is checked only against the key it names")
 
@@ -54,14 +56,16 @@ def _pack(args: argparse.Namespace, config: ReleaseConfig) -> int:
     return 0
 
 
-def _verify(args: argparse.Namespace) -> int:
-    from gsdata.release.verify import verify_release
+def _verify(args: argparse.Namespace, config: ReleaseConfig) -> int:
+    from gsdata.release.verify import verify_extracted, verify_release
 
-    verdict = verify_release(args.path, _trusted(args))
+    verdict = (verify_extracted(args.path, args.extracted, config.parts, _trusted(args)) if args.extracted
+               else verify_release(args.path, _trusted(args)))
     for problem in verdict.problems:
         print(problem)
     state = "OK" if verdict.ok else f"FAILED ({len(verdict.problems)} problems)"
-    console.summary(f"gsdata release verify {args.path}: {state}: {verdict.archives} archives, {verdict.members} "
+    what = f"{args.extracted} against {args.path}" if args.extracted else str(args.path)
+    console.summary(f"gsdata release verify {what}: {state}: {verdict.archives} archives, {verdict.members} "
                     f"members, {verdict.bytes / 1e6:.1f} MB hashed; {verdict.signed}")
     return 0 if verdict.ok else 1
 
@@ -98,7 +102,7 @@ def _command(args: argparse.Namespace, config: ReleaseConfig) -> int:
     if args.action != "pack" and args.path is None:
         raise GsdataError(f"gsdata release {args.action}: pass the {'key file' if args.action == 'keygen' else 'DIR'}")
     if args.action == "verify":
-        return _verify(args)
+        return _verify(args, config)
     if args.action == "extract":
         return _extract(args, config)
     if args.action == "keygen":

@@ -52,6 +52,22 @@ def verify_release(directory: Path, trusted_key: str | None = None) -> Verdict:
     return verdict
 
 
+def verify_extracted(directory: Path, root: Path, parts: tuple[str, ...], trusted_key: str | None = None) -> Verdict:
+    """Check the files of a root extracted from a release (the members of the archives of `parts`)
+    against the release's manifest, and the manifest against its signature."""
+    directory = Path(directory)
+    manifest = read_manifest(directory / MANIFEST)
+    verdict = Verdict()
+    _signature(directory, (directory / MANIFEST).read_bytes(), trusted_key, verdict)
+    for a in manifest.archives:
+        if a.part in parts:
+            verdict.archives += 1
+            for m in a.members:
+                _check_file(Path(root) / m.path, m.path, m.size, m.sha256, verdict)
+                verdict.members += 1
+    return verdict
+
+
 def _signature(directory: Path, data: bytes, trusted: str | None, verdict: Verdict) -> None:
     sig = directory / SIGNATURE
     if not sig.exists():

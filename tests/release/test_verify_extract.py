@@ -15,7 +15,7 @@ from release_roots import release, root
 from gsdata.release.extract import extract_release
 from gsdata.release.manifest import write_manifest
 from gsdata.release.parts import PART_NAMES
-from gsdata.release.verify import verify_release
+from gsdata.release.verify import verify_extracted, verify_release
 
 LIMIT = 10**9
 
@@ -42,6 +42,21 @@ def test_verify_names_corrupt_missing_and_extra_files(tmp_path: Path) -> None:
     assert any(p.startswith("corrupt: DATASHEET.md: SHA-256") for p in problems)
     assert "missing: S1/S1__SEQ2__audio.tar.zst" in problems
     assert "extra: S1/stray.bin (not in the manifest)" in problems
+
+
+def test_verify_of_an_extracted_root_names_a_changed_or_missing_file(tmp_path: Path) -> None:
+    layout = root(tmp_path)
+    release(layout, "v1")
+    target = tmp_path / "out"
+    extract_release(layout.release_dir("v1"), target, ("images", "audio"), LIMIT)
+    assert verify_extracted(layout.release_dir("v1"), target, ("images", "audio")).ok
+    flip(target / "subjects/S1/sequences/SEQ1/audio/speech_16k.wav", 100)
+    (target / "subjects/S1/sequences/SEQ2/images/cam0/00000.jpg").unlink()
+    problems = sorted(verify_extracted(layout.release_dir("v1"), target, ("images", "audio")).problems)
+    assert problems[0].startswith("corrupt: subjects/S1/sequences/SEQ1/audio/speech_16k.wav: SHA-256")
+    assert problems[1:] == ["missing: subjects/S1/sequences/SEQ2/images/cam0/00000.jpg"]
+    assert any(p.startswith("missing: subjects/S1/rig.json")
+               for p in verify_extracted(layout.release_dir("v1"), target, ("meta",)).problems)
 
 
 def test_verify_names_an_archive_whose_compressed_bytes_are_damaged(tmp_path: Path) -> None:
