@@ -99,6 +99,10 @@ def _keygen(args: argparse.Namespace) -> int:
 def _command(args: argparse.Namespace, config: ReleaseConfig) -> int:
     from gsdata.errors import GsdataError
 
+    chosen = [f"--{n}" for n in ("subject", "sequence", "camera") if getattr(args, n, None)]
+    if chosen:
+        raise GsdataError(f"gsdata release: {', '.join(chosen)} not supported: a release holds every subject "
+                          f"its consent allows (choose parts with --parts; leave a subject out in its consent.json)")
     if args.action != "pack" and args.path is None:
         raise GsdataError(f"gsdata release {args.action}: pass the {'key file' if args.action == 'keygen' else 'DIR'}")
     if args.action == "verify":

@@ -135,3 +135,20 @@ def test_member_hashes_of_files_spanning_several_chunks(tmp_path: Path) -> None:
     member = next(m for a in out.archives for m in a.members if m.path == layout.relative(big))
     assert member.sha256 == hashlib.sha256(big.read_bytes()).hexdigest() and member.size == big.stat().st_size
     assert verify_release(layout.release_dir("v1")).ok
+
+
+def test_cli_keygen_signs_and_verify_checks_the_trusted_key(tmp_path: Path) -> None:
+    from conftest import run_cli
+
+    layout = root(tmp_path)
+    rc, out, err = run_cli("release", "--root", str(layout.root), "--version", "v1", "--subject", "S1")
+    assert rc == 1 and "--subject not supported" in err
+    rc, public, err = run_cli("release", "keygen", str(tmp_path / "key"))
+    assert rc == 0 and (tmp_path / "key").stat().st_mode & 0o077 == 0, err
+    rc, _, err = run_cli("release", "--root", str(layout.root), "--version", "v1", "--signing-key",
+                         str(tmp_path / "key"), "-q")
+    assert rc == 0, err
+    rc, out, err = run_cli("release", "verify", str(layout.release_dir("v1")), "--public-key", public.strip())
+    assert rc == 0 and "signed by the trusted key" in err, out + err
+    rc, out, _ = run_cli("release", "verify", str(layout.release_dir("v1")), "--public-key", "00" * 32)
+    assert rc == 1 and "not the trusted key" in out
