@@ -152,3 +152,13 @@ def test_cli_keygen_signs_and_verify_checks_the_trusted_key(tmp_path: Path) -> N
     assert rc == 0 and "signed by the trusted key" in err, out + err
     rc, out, _ = run_cli("release", "verify", str(layout.release_dir("v1")), "--public-key", "00" * 32)
     assert rc == 1 and "not the trusted key" in out
+
+
+def test_a_broken_consent_record_leaves_its_subject_out_naming_the_file_and_field(tmp_path: Path) -> None:
+    layout = root(tmp_path)
+    layout.consent_file("S2").write_text(json.dumps({"schema": "gsdata/consent@1", "subject": "S2",
+                                                     "status": "maybe", "parts": ["all"], "licence": "x",
+                                                     "recorded": "2026-01-01"}))
+    release(layout, "v1")
+    excluded = {e["subject"]: e["reason"] for e in manifest(layout, "v1")["excluded"]}
+    assert "unreadable consent record" in excluded["S2"] and "S2/consent.json: status" in excluded["S2"]
