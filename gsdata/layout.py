@@ -134,6 +134,10 @@ class Layout:
         """The subject's tracked shape, albedo and lighting, shared by all its sequences."""
         return self.subject_dir(subject) / "tracking" / "subject.npz"
 
+    def canonical_mesh(self, subject: str, ext: str) -> Path:
+        """The subject's fitted shape at neutral expression and zero pose ('obj' or 'ply')."""
+        return self.subject_dir(subject) / "tracking" / f"canonical.{ext}"
+
     def export_dir(self, subject: str, fmt: str, sequence: str | None = None) -> Path:
         """Exports for other tools, e.g. fmt='gaussianavatars', 'colmap', 'nersemble'."""
         base = self.subject_dir(subject) / "export" / fmt

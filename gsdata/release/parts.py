@@ -62,8 +62,10 @@ PARTS: tuple[Part, ...] = (
     Part("landmarks", "2D landmarks per camera and triangulated 3D landmarks",
          sequence_files=lambda lo, s, q: _existing(
              *(lo.landmarks_2d(s, q, c) for c in subject_cameras(lo, s)), lo.landmarks_3d(s, q))),
-    Part("tracking", "FLAME tracking: subject fit, NeRSemble tracking.npz, GaussianAvatars flame_param, meshes",
-         subject_files=lambda lo, s: _existing(lo.subject_fit(s)),
+    Part("tracking", "FLAME tracking: subject fit and canonical mesh (OBJ, PLY), NeRSemble tracking.npz, "
+         "GaussianAvatars flame_param, meshes",
+         subject_files=lambda lo, s: _existing(lo.subject_fit(s), lo.canonical_mesh(s, "obj"),
+                                               lo.canonical_mesh(s, "ply")),
          sequence_files=lambda lo, s, q: _tree(lo.tracking_dir(s, q))),
     Part("gaussianavatars", "the GaussianAvatars-ready export (transforms, flame_param, images, fg_masks)",
          subject_files=lambda lo, s: _tree(lo.export_dir(s, "gaussianavatars"))),

@@ -36,6 +36,7 @@ def layout(demo_run: Path) -> Layout:
 
 def test_tracking_files_have_the_nersemble_and_gaussianavatars_keys(layout: Layout) -> None:
     s = layout.subjects()[0]
+    assert layout.canonical_mesh(s, "obj").is_file() and layout.canonical_mesh(s, "ply").is_file()
     for q in layout.sequences(s):
         manifest = schema.read(layout.tracking_manifest(s, q), "tracking-manifest")
         assert manifest["flame_version"] == "synthetic"

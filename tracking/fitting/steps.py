@@ -86,6 +86,39 @@ class TrackSubject(Step):
         ctx.report(metrics=metrics, warnings=warnings)
 
 
+class CanonicalMesh(Step):
+    name = "track-canonical"
+    help = "the subject's canonical mesh (fitted shape, neutral expression, zero pose) as OBJ and PLY"
+    version = "1"
+    axes = ("subject",)
+    config = TrackConfig
+    after = ("track-subject",)
+
+    reads = ("model",)
+
+    def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
+        return [layout.flame_model_dir, layout.subject_fit(item.subject)]
+
+    def outputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
+        return [layout.canonical_mesh(item.subject, ext) for ext in ("obj", "ply")]
+
+    def run(self, ctx: RunContext) -> None:
+        from gsdata.atomic import write_bytes
+        from tracking.fitting.canonical import canonical_mesh, encode_mesh
+        from tracking.fitting.fit import SubjectFit
+        from tracking.fitting.model import read_model
+
+        s = ctx.item.subject
+        model = read_model(ctx.layout.flame_model_dir)
+        mesh = canonical_mesh(model, SubjectFit.load(ctx.layout.subject_fit(s)))
+        for ext in ("obj", "ply"):
+            write_bytes(ctx.out(ctx.layout.canonical_mesh(s, ext)), encode_mesh(mesh, ext))
+        lo, hi = mesh.bounds
+        ctx.report(metrics={"n_vertices": len(mesh.vertices), "n_faces": len(mesh.faces),
+                            "extent_mm": [float(x) for x in (hi - lo) * 1000.0]},
+                   warnings=["synthetic FLAME-format head, not FLAME"] if model.synthetic else [])
+
+
 class Track(Step):
     name = "track"
     help = "FLAME fit of every frame of a sequence: sequential from the previous frame, then a global refinement"
@@ -152,7 +185,7 @@ def _progress(ctx: RunContext):
 
 
 
-STEPS = (FlameModel(), TrackSubject(), Track(), TrackExport())
+STEPS = (FlameModel(), TrackSubject(), CanonicalMesh(), Track(), TrackExport())
 
 STAGE = Stage(description="Multi-view FLAME tracking in VHAP's stages: rigid, landmarks, silhouette and "
               "colour with SH lighting; shape once per subject; sequential per-frame tracking and a global "
