@@ -260,6 +260,10 @@ class Layout:
     def training_dir(self, subject: str, model: str) -> Path:
         return self.root / "training" / check_id("subject", subject) / check_id("model", model)
 
+    def training_checkpoints(self, subject: str, model: str) -> Path:
+        """Checkpoints of a training run in progress: outside the step's outputs, so a killed run resumes."""
+        return self.state_dir / "checkpoints" / check_id("subject", subject) / check_id("model", model)
+
     def release_dir(self, version: str) -> Path:
         return self.root / "release" / check_id("release version", version)
 
