@@ -262,6 +262,16 @@ def _stage_command(args: argparse.Namespace) -> int:
     config = resolve(stage.config, sources, section, cli_overrides(args))
     if stage.command is not None:
         return int(stage.command(args, config) or 0)
+    return run_stage_steps(args, config)
+
+
+def run_stage_steps(args: argparse.Namespace, config: Any = None) -> int:
+    """Run the steps of the invoked stage over the root (also for a stage command that, for some
+    arguments, is a plain DAG run: `gsdata train` without --from-export)."""
+    stage: Stage = load_stage(args.stage_name)
+    if config is None:
+        config = resolve(stage.config, config_sources(args, getattr(args, "root", None)), args.stage_name,
+                         cli_overrides(args))
     prepare = stage.prepare(args, config) if stage.prepare is not None else None
     sources = config_sources(args, args.root)
     plugins = _plugins(sources)

@@ -191,3 +191,39 @@ def test_model_loads_with_weights_only(head, tmp_path):
     assert back.meta() == model.meta()
     for name, value in model.state_dict().items():
         assert torch.equal(value, back.state_dict()[name])
+
+
+def test_outputs_of_a_run(scene, tmp_path):
+    import av
+
+    from training.avatar.run import train_and_write
+    from training.splat.ply import read_ply
+    from training.splat.reference import SH_C0
+
+    out = tmp_path / "avatar"
+    metrics, warnings = train_and_write(scene / "export", scene / "flame", replace(TINY, iterations=20), out,
+                                        tmp_path / "ckpt")
+    assert metrics["n_val_views"] == 4 and metrics["n_test_views"] == 4 and metrics["iterations"] == 20
+    assert 5.0 < metrics["psnr_val"] < 60.0 and 0.0 < metrics["ssim_val"] <= 1.0
+    assert any("perceptual" in w for w in warnings)
+    model = AvatarModel.load(out / "avatar.pt")
+    ply = read_ply(out / "point_cloud.ply")
+    assert torch.equal(ply.binding.long(), model.binding)
+    np.testing.assert_allclose(ply.means.numpy(), model.means.detach().numpy(), atol=1e-6)  # local, as GA stores
+    np.testing.assert_allclose((ply.sh[:, 0] * SH_C0 + 0.5).numpy(), model.neutral_frontal_rgb().numpy(), atol=1e-5)
+    with np.load(out / "flame_param.npz") as table:
+        assert table["expr"].shape == (5, avatar_scene.N_EXPR) and table["rotation"].shape == (5, 3)
+    colour = torch.load(out / "colour_mlp.pt", weights_only=True)
+    assert colour["latents"].shape == (len(model), model.meta()["latent_dim"])
+    report = json.loads((out / "report.json").read_text())
+    assert report["held_out_camera"] == "cam1" and report["perceptual"] == "off"
+    with av.open(str(out / "orbit.mp4")) as video:
+        assert sum(1 for _ in video.decode(video=0)) == TINY.video_frames
+    for picture in ("heldout.png", "curves.png"):
+        assert (out / picture).stat().st_size > 1000
+
+
+def test_from_export_needs_flame_dir(scene, tmp_path):
+    done = subprocess.run([str(Path(sys.executable).with_name("gsdata")), "train", "--from-export", str(scene / "export"),
+                           "-o", str(tmp_path / "out")], capture_output=True, text=True)
+    assert done.returncode != 0 and "--flame-dir" in done.stderr
