@@ -224,6 +224,7 @@ def test_outputs_of_a_run(scene, tmp_path):
 
 
 def test_from_export_needs_flame_dir(scene, tmp_path):
-    done = subprocess.run([str(Path(sys.executable).with_name("gsdata")), "train", "--from-export", str(scene / "export"),
-                           "-o", str(tmp_path / "out")], capture_output=True, text=True)
+    gsdata = str(Path(sys.executable).with_name("gsdata"))
+    done = subprocess.run([gsdata, "train", "--from-export", str(scene / "export"), "-o", str(tmp_path / "out")],
+                          capture_output=True, text=True)
     assert done.returncode != 0 and "--flame-dir" in done.stderr

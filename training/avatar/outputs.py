@@ -15,6 +15,7 @@ from __future__ import annotations
 import io
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -104,8 +105,6 @@ def _orbit(view: AvatarView, centre: np.ndarray, angle: float) -> AvatarView:
     turn[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
     shift, back = np.eye(4), np.eye(4)
     shift[:3, 3], back[:3, 3] = -centre, centre
-    from dataclasses import replace
-
     return replace(view, world_2_cam=view.world_2_cam @ back @ turn.T @ shift)
 
 
