@@ -228,3 +228,24 @@ def test_from_export_needs_flame_dir(scene, tmp_path):
     done = subprocess.run([gsdata, "train", "--from-export", str(scene / "export"), "-o", str(tmp_path / "out")],
                           capture_output=True, text=True)
     assert done.returncode != 0 and "--flame-dir" in done.stderr
+
+
+def test_eval_rerenders_the_saved_avatar(scene, tmp_path):
+    import shutil
+
+    from gsdata.dataset import init_root
+    from gsdata.step import ItemFilter
+    from synth.eval.avatar import evaluate
+    from training.avatar.run import train_and_write
+
+    layout = init_root(tmp_path / "root")
+    layout.subject_dir("S1").mkdir(parents=True)
+    shutil.copytree(scene / "export", layout.export_dir("S1", "gaussianavatars"))
+    shutil.copytree(scene / "flame", layout.flame_model_dir)
+    out = layout.training_dir("S1", "avatar")
+    metrics, _ = train_and_write(layout.export_dir("S1", "gaussianavatars"), layout.flame_model_dir,
+                                 replace(TINY, iterations=10), out, tmp_path / "ckpt")
+    judged = evaluate(layout, tmp_path / "no-gt", ItemFilter())
+    assert judged["psnr_val"] == pytest.approx(metrics["psnr_val"], abs=1e-6)
+    assert judged["psnr_test"] == pytest.approx(metrics["psnr_test"], abs=1e-6)
+    assert judged["n_gaussians"] == metrics["n_gaussians"]
