@@ -92,9 +92,13 @@ class Frames:
         return self._vertices[timestep]
 
     def image(self, view: AvatarView) -> tuple[torch.Tensor, torch.Tensor]:
+        """(H,W,3) float32 image over the background and (H,W) mask; cached as float16 (half the memory:
+        the CI rig's avatar frames at /2 are about 700 views of 320x220)."""
         if view.image_path not in self._images:
-            self._images[view.image_path] = view.load(self.downscale, BACKGROUND)
-        return self._images[view.image_path]
+            rgb, alpha = view.load(self.downscale, BACKGROUND)
+            self._images[view.image_path] = (rgb.half(), alpha.half())
+        rgb, alpha = self._images[view.image_path]
+        return rgb.float(), alpha.float()
 
     def draw(self, model: AvatarModel, view: AvatarView, backend: str, settings):
         """Render ``model`` posed at the view's timestep from its camera."""
