@@ -48,8 +48,8 @@ class Avatar(Step):
         metrics, warnings = train_and_write(ctx.layout.export_dir(s, "gaussianavatars"), ctx.layout.flame_model_dir,
                                             config, out, checkpoints, progress, threads=ctx.threads(config.threads))
         shutil.copy2(checkpoints / CHECKPOINT_FILE, out / CHECKPOINT_FILE)
-        ctx.report(metrics=metrics, warnings=warnings,
-                   pictures=[out / "heldout.png", out / "curves.png"])
+        final = ctx.layout.training_dir(s, "avatar")
+        ctx.report(metrics=metrics, warnings=warnings, pictures=[final / "heldout.png", final / "curves.png"])
         shutil.rmtree(checkpoints, ignore_errors=True)
 
 
