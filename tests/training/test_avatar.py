@@ -249,3 +249,25 @@ def test_eval_rerenders_the_saved_avatar(scene, tmp_path):
     assert judged["psnr_val"] == pytest.approx(metrics["psnr_val"], abs=1e-6)
     assert judged["psnr_test"] == pytest.approx(metrics["psnr_test"], abs=1e-6)
     assert judged["n_gaussians"] == metrics["n_gaussians"]
+
+
+@pytest.mark.slow
+def test_train_stage_runs_the_avatar_step(scene, tmp_path):
+    import shutil
+
+    from gsdata.dataset import init_root
+
+    layout = init_root(tmp_path / "root")
+    layout.subject_dir("S1").mkdir(parents=True)
+    shutil.copytree(scene / "export", layout.export_dir("S1", "gaussianavatars"))
+    shutil.copytree(scene / "flame", layout.flame_model_dir)
+    gsdata = str(Path(sys.executable).with_name("gsdata"))
+    done = subprocess.run([gsdata, "train", "--root", str(layout.root), "--avatar.iterations", "6",
+                           "--avatar.downscale", "1", "--avatar.video-frames", "2"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    out = layout.training_dir("S1", "avatar")
+    assert (out / "checkpoint.pt").is_file() and (out / "point_cloud.ply").is_file()
+    assert not layout.training_checkpoints("S1", "avatar").exists()  # the working checkpoint is cleared
+    report = json.loads(next((layout.root / "reports" / "avatar").glob("*.json")).read_text())
+    assert report["metrics"]["iterations"] == 6
+    assert all((layout.root / p).is_file() for p in report["pictures"])
