@@ -271,3 +271,26 @@ def test_train_stage_runs_the_avatar_step(scene, tmp_path):
     report = json.loads(next((layout.root / "reports" / "avatar").glob("*.json")).read_text())
     assert report["metrics"]["iterations"] == 6
     assert all((layout.root / p).is_file() for p in report["pictures"])
+
+
+def test_opacity_pruning_recipe_drops_transparent_but_keeps_every_face(head):
+    model = initial_model(head.faces, torch.as_tensor(head.initial_faces).repeat(2), 3, "sh", 4, 8, 0, 0)
+    n_faces = len(head.faces)
+    with torch.no_grad():
+        model.opacity_logits[:n_faces] = -10.0  # first copy of every face transparent
+        model.opacity_logits[:5] = -12.0
+        model.opacity_logits[n_faces:n_faces + 5] = -11.0  # ... and the second copy too for faces 0..4
+    keep = keep_mask(model, torch.ones(n_faces), replace(TINY.densify, volume_pruning=False))
+    assert not keep[5:n_faces].any() and keep[n_faces + 5:].all()
+    # faces 0..4 lost both Gaussians by the threshold: each keeps its most opaque one
+    assert keep[n_faces:n_faces + 5].all() and not keep[:5].any()
+
+
+def test_parameters_that_do_not_fit_the_head_are_refused(scene, head):
+    folder = read_avatar_folder(scene / "export")
+    big = replace(folder.flame, static_offset=torch.zeros(1, head.layer.n_vertices + 7, 3))
+    with pytest.raises(AvatarDataError, match=r"static_offset has \d+ vertices, the head model"):
+        head.check(big, scene / "export")
+    wide = replace(folder.flame, expr=torch.zeros(len(folder.flame.timesteps), head.layer.n_expr + 1))
+    with pytest.raises(AvatarDataError, match="expression"):
+        head.check(wide, scene / "export")
