@@ -23,8 +23,19 @@ class LossConfig:
     threshold_scaling: float = 0.6
     """Local scale above which a Gaussian is penalised, face units (> 0; GaussianAvatars 0.6)."""
     perceptual: bool = False
-    """Use the global (Eq. 3-5), patch (Eq. 6) and wrinkle (Eq. 7) losses; they need training/perceptual
-    (its branch is not merged yet: off, and the report says so)."""
+    """Use the global (Eq. 3-5), patch (Eq. 6) and wrinkle (Eq. 7) losses (training/perceptual). Off by
+    default until their cost on the CI rig is measured against the 15-minute budget."""
+    global_backbone: Literal["facerec", "vgg"] = "facerec"
+    """Network of the global loss: dlib's face-recognition ResNet ported to torch, or VGG16 (the stand-in,
+    used with a warning when the port is unavailable)."""
+    global_downscale: int = 4
+    """The global loss sees the image shrunk by this factor (>= 1; paper: 1604x1100 -> 401x275, i.e. 4)."""
+    patches: int = 16
+    """Random face patches per iteration for the patch loss (>= 1; paper 16)."""
+    patch_fraction: float = 128 / 1604
+    """Patch edge as a share of the image width (0..1; paper 128 px of 1604), at least 16 px."""
+    wrinkle_detector: str | None = None
+    """Path of a learned wrinkle detector (TorchScript or CreaseNet state dict); None: the Hessian ridge bank."""
     lambda_global: float = 1.0
     """lambda_g: global perceptual loss weight (>= 0; paper 1)."""
     lambda_patch: float = 0.001

@@ -294,3 +294,14 @@ def test_parameters_that_do_not_fit_the_head_are_refused(scene, head):
     wide = replace(folder.flame, expr=torch.zeros(len(folder.flame.timesteps), head.layer.n_expr + 1))
     with pytest.raises(AvatarDataError, match="expression"):
         head.check(wide, scene / "export")
+
+
+def test_perceptual_terms_train(scene, head, tmp_path):
+    folder = read_avatar_folder(scene / "export")
+    train, _ = held_out_split(folder, None)
+    config = replace(TINY, iterations=4, loss=replace(TINY.loss, perceptual=True, global_backbone="vgg"))
+    result = train_avatar(folder, head, train, config, tmp_path / "p")
+    assert result.global_backbone.startswith("VGG16")
+    plain = train_avatar(folder, head, train, replace(config, loss=replace(config.loss, perceptual=False)),
+                         tmp_path / "q")
+    assert result.curves.loss[-1] > plain.curves.loss[-1]  # the perceptual terms join the total

@@ -16,8 +16,7 @@ from training.avatar.train import Frames, Progress, train_avatar
 from training.config import AvatarConfig
 
 log = logging.getLogger(__name__)
-PERCEPTUAL_OFF = ("perceptual, patch and wrinkle losses not run: training/perceptual is not merged yet "
-                  "(loss.perceptual is off)")
+PERCEPTUAL_OFF = "perceptual, patch and wrinkle losses not run (avatar.loss.perceptual is off)"
 
 
 def _finite(value: float) -> float | None:
@@ -28,9 +27,6 @@ def train_and_write(export: Path, flame_dir: Path, config: AvatarConfig, out: Pa
                     progress: Progress | None = None, threads: int = 1) -> tuple[dict, list[str]]:
     """Train on ``export`` with the head model in ``flame_dir``; write the outputs into ``out``. Returns the
     report's metrics and warnings."""
-    if config.loss.perceptual:
-        raise ValueError("avatar.loss.perceptual: training/perceptual is not available in this build; "
-                         "set it to false")
     folder = read_avatar_folder(export)
     head = AvatarHead.from_dir(flame_dir, config.teeth_subdivision)
     head.check(folder.flame, export)
@@ -48,7 +44,9 @@ def train_and_write(export: Path, flame_dir: Path, config: AvatarConfig, out: Pa
     curves_picture(result.curves, out / "curves.png")
     video_views = test_views or held_out or train_views
     orbit_video(result.model, frames, video_views, config.video_frames, backend, splat, out / "orbit.mp4")
-    warnings = [PERCEPTUAL_OFF]
+    warnings = [] if config.loss.perceptual else [PERCEPTUAL_OFF]
+    if result.global_backbone is not None and "stand-in" in result.global_backbone:
+        warnings.append(f"global perceptual loss: {result.global_backbone}")
     if not held_out:
         warnings.append("no held-out views: psnr_val is not measured")
     metrics = {"psnr_val": _finite(val.psnr), "ssim_val": _finite(val.ssim), "psnr_test": _finite(test.psnr),
@@ -58,6 +56,7 @@ def train_and_write(export: Path, flame_dir: Path, config: AvatarConfig, out: Pa
                "subdivided_teeth": head.subdivided, **{f"time_{k}_s": round(v, 2) for k, v in result.timings.items()}}
     held_camera = held_out[0].camera_id if held_out else None
     write_json(out / "report.json", {"metrics": metrics, "warnings": warnings, "held_out_camera": held_camera,
-                                     "colour": config.colour.mode, "perceptual": "off", "export": str(export),
+                                     "colour": config.colour.mode,
+                                     "perceptual": result.global_backbone or "off", "export": str(export),
                                      "flame_dir": str(flame_dir), "curves": result.curves.as_dict()})
     return metrics, warnings

@@ -50,6 +50,8 @@ class TrainResult:
     """Training wall time, seconds, summed over resumed runs."""
     resumed_from: int
     """Iteration the run resumed from (0: fresh)."""
+    global_backbone: str | None
+    """The network the global perceptual loss ran (None: perceptual losses off)."""
     timings: dict[str, float]
     """Seconds spent in render / backward / losses / densification during this run."""
 
@@ -159,6 +161,11 @@ def train_avatar(folder: AvatarFolder, head: AvatarHead, views: tuple[AvatarView
     path = Path(checkpoint_dir) / CHECKPOINT_FILE
     model, optimizer, stats, generator, curves, start, elapsed = _start(folder, head, config, path, key)
     frames = Frames(folder, head, config.downscale)
+    perceptual = None
+    if config.loss.perceptual:
+        from training.avatar.perceptual_terms import PerceptualTerms
+
+        perceptual = PerceptualTerms.build(config.loss)
     extent = scene_extent(views)
     d = config.densify
     last_densify = int(d.stop_fraction * config.iterations)
@@ -173,10 +180,13 @@ def train_avatar(folder: AvatarFolder, head: AvatarHead, views: tuple[AvatarView
         t0 = time.perf_counter()
         out, camera = frames.draw(model, view, config.backend, config.splat)
         t1 = time.perf_counter()
-        target, _ = frames.image(view)
+        target, mask = frames.image(view)
         terms = avatar_loss(out.rgb, target, model.means, model.log_scales, config.loss)
+        total = terms.total
+        if perceptual is not None:
+            total = total + sum(perceptual(out.rgb, target, mask, generator).values())
         t2 = time.perf_counter()
-        terms.total.backward()
+        total.backward()
         t3 = time.perf_counter()
         stats.add(out, camera.width, camera.height)
         optimizer.step()
@@ -193,12 +203,13 @@ def train_avatar(folder: AvatarFolder, head: AvatarHead, views: tuple[AvatarView
             timings["densification"] += time.perf_counter() - t4
         if it % config.log_every == 0 or it == end:
             value = psnr(out.rgb.detach().clamp(0, 1), target)
-            curves.add(it, float(terms.total.detach()), value, len(model))
+            curves.add(it, float(total.detach()), value, len(model))
             if progress is not None:
-                progress(it, config.iterations, float(terms.total.detach()), value, len(model))
+                progress(it, config.iterations, float(total.detach()), value, len(model))
         if it % config.checkpoint_every == 0 or it == end:
             now = elapsed + time.monotonic() - began
             Checkpoint(iteration=it, model=model.state(), optimizer=optimizer.state_dict(), densify=stats.state(),
                        generator=generator.get_state(), curves=curves, config_key=key, elapsed_s=now).save(path)
     return TrainResult(model=model, curves=curves, iterations=end, elapsed_s=elapsed + time.monotonic() - began,
-                       resumed_from=start, timings=timings)
+                       resumed_from=start, timings=timings,
+                       global_backbone=perceptual.global_name if perceptual is not None else None)
