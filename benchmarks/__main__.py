@@ -15,6 +15,7 @@ BENCHMARKS = {
     "splat": "benchmarks.bench_splat",
     "report": "benchmarks.bench_report",
     "release": "benchmarks.bench_release",
+    "avatar": "benchmarks.bench_avatar",
 }
 
 
