@@ -131,7 +131,7 @@ def write_scene(root: Path, n_train: int = 4, n_test: int = 1, val_camera: int |
     images of ``size`` (width, height); returns root."""
     from training.avatar.head import AvatarHead
     from training.splat.camera import SplatCamera
-    from training.splat.render import render
+    from training.splat.dispatch import render
 
     assets = tiny_head() if assets is None else assets
     save_flame_dir(assets, root / "flame")

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from gsdata.geometry.binding import face_frames_torch
+
 
 @dataclass(frozen=True, eq=False)
 class FaceFrames:
@@ -26,14 +28,9 @@ class FaceFrames:
 
 
 def face_frames(vertices: torch.Tensor, faces: torch.Tensor) -> FaceFrames:
-    """vertices (V,3), faces (F,3) long -> each face's frame (module docstring)."""
-    v0, v1, v2 = vertices[faces].unbind(1)
-    a0 = F.normalize(v1 - v0, dim=-1)
-    a1 = F.normalize(torch.cross(a0, v2 - v0, dim=-1), dim=-1)
-    a2 = -F.normalize(torch.cross(a1, a0, dim=-1), dim=-1)
-    rotation = torch.stack([a0, a1, a2], dim=-1)
-    scale = ((v1 - v0).norm(dim=-1) + (a2 * (v2 - v0)).sum(-1).abs()) / 2
-    return FaceFrames(rotation=rotation, scale=scale, centre=(v0 + v1 + v2) / 3)
+    """vertices (V,3), faces (F,3) long -> each face's frame (gsdata.geometry.binding's maths)."""
+    rotation, scale, centre = face_frames_torch(vertices, faces)
+    return FaceFrames(rotation=rotation, scale=scale, centre=centre)
 
 
 def quaternion_from_matrix(R: torch.Tensor) -> torch.Tensor:

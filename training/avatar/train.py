@@ -30,7 +30,7 @@ from training.avatar.head import AvatarHead
 from training.avatar.losses import avatar_loss, psnr
 from training.avatar.model import AvatarModel, initial_model
 from training.config import AvatarConfig
-from training.splat.render import render
+from training.splat.dispatch import render
 
 log = logging.getLogger(__name__)
 BACKGROUND = 1.0  # white, as the paper and GaussianAvatars' --white_background
