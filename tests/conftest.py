@@ -89,13 +89,17 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     saved = os.environ.pop("GSDATA_PLUGINS", None)
     try:
         out = tmp_path_factory.mktemp("demo") / "demo"
-        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all"])
+        # the avatar trains a few iterations here (its quality is measured by make demo and gsdata eval)
+        main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all",
+              "--set", f"avatar.avatar.iterations={DEMO_AVATAR_ITERATIONS}", "--set", "avatar.avatar.log_every=5"])
     finally:
         if saved is not None:
             os.environ["GSDATA_PLUGINS"] = saved
     return out
 
 
+DEMO_AVATAR_ITERATIONS = 60
+"""Avatar iterations of the demo fixture: enough to check the chain and that training lowers the loss."""
 DEMO_TIMEOUT_S = 2700
 """Limit of a test that may build the demo fixture (the whole chain: ~10-15 min on 2 quiet cores)."""
 SHARED_FIXTURE_GROUPS = {"demo_run": "demo", "ci_root": "ci-rig", "ci_rig": "ci-rig", "slurm_cluster": "slurm"}

@@ -27,3 +27,15 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     assert "reports/track/" in markdown
     assert "preview/cameras.png" in markdown and any(p.startswith("preview/mouth_") for p in report["pictures"])
     assert (out / "preview" / "cameras.png").exists()
+
+
+def test_the_demo_trains_an_avatar_that_learns(demo_run):
+    """The fixture trains a few iterations (conftest.DEMO_AVATAR_ITERATIONS): the chain reaches the avatar,
+    writes GaussianAvatars' files and the training lowers the loss."""
+    folder = demo_run / "data" / "training" / "S1" / "avatar"
+    for name in ("point_cloud.ply", "flame_param.npz", "report.json", "heldout.png"):
+        assert (folder / name).is_file(), name
+    report = json.loads((folder / "report.json").read_text())
+    loss = report["curves"]["loss"]
+    assert report["metrics"]["n_gaussians"] > 0 and len(loss) >= 6
+    assert sum(loss[-3:]) < sum(loss[:3]), loss  # views differ: compare a few logged losses at each end
