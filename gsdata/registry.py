@@ -70,7 +70,7 @@ STAGES: tuple[StageEntry, ...] = (
                "TIMIT alignment, trimming, sentence splitting and dataset splits"),
     StageEntry("render-splats", "render a Gaussian PLY from one calibrated camera (debug picture)",
                "training.splat.command", "Differentiable Gaussian splatting renderer", steps=False),
-    StageEntry("train", "train the Gaussian avatar and the speech model", None,
+    StageEntry("train", "train the Gaussian avatar and the speech model", "training.steps",
                "Gaussian avatar (paper Sec. 4.1) / Speech model (paper Sec. 4.2)"),
     StageEntry("release", "package a versioned release with checksums and a datasheet", None,
                "Dataset release"),

@@ -1,0 +1,77 @@
+"""The speech step's work for one subject: read the splits' sequences, train, write model.pt and a report."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gsdata.config import params_hash
+from gsdata.step import RunContext
+from training.speech.config import SpeechConfig
+from training.speech.data import CanonicalPoser, SpeechDataError, load_sequence, read_splits, subject_shape
+
+
+def load_split(ctx: RunContext, poser: CanonicalPoser, names: list[str], config: SpeechConfig,
+               warnings: list[str]):
+    """The split's sequences that can be read; the others are named in the warnings and left out."""
+    seqs = []
+    for q in names:
+        try:
+            seqs.append(load_sequence(ctx.layout, ctx.item.subject, q, poser, config))
+        except (SpeechDataError, ValueError, OSError) as exc:
+            warnings.append(f"sequence {q} left out: {exc}")
+    return seqs
+
+
+def train_subject(ctx: RunContext) -> None:
+    import torch
+
+    from gsdata.records.sequence import read_sequence_meta
+    from training.speech.artifact import save_trained
+    from training.speech.steps import resume_checkpoint, trained_model_file
+    from training.speech.train import train
+
+    config: SpeechConfig = ctx.params.speech
+    layout, s = ctx.layout, ctx.item.subject
+    torch.set_num_threads(ctx.threads(0))
+    splits = read_splits(layout, s)
+    if not splits["train"]:
+        raise SpeechDataError(f"{layout.splits_file(s)}: the train split is empty")
+    poser = CanonicalPoser(layout)
+    warnings: list[str] = []
+    train_seqs = load_split(ctx, poser, splits["train"], config, warnings)
+    if not train_seqs:
+        raise SpeechDataError(f"{layout.splits_file(s)}: no train sequence could be read: {'; '.join(warnings)}")
+    subject = poser.subject(subject_shape(layout, s, train_seqs[0].name))
+    fps = read_sequence_meta(layout, s, train_seqs[0].name).fps
+    if all(q.wrinkle is None for q in train_seqs):
+        warnings.append("no frames to take wrinkle features from: the Wrinkle Encoder trains without Eq. 10")
+    ckpt = resume_checkpoint(layout, s, params_hash(config))
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
+    model, stats, result = train(train_seqs, subject, fps, config, ckpt, refiner=None, label=f"speech {s}")
+    if not result.photo:
+        warnings.append("no trained Gaussian avatar: step (b) (L_photo, colour MLP and latents) is off; "
+                        "the alternating phase trains L_vertices only")
+    if not model.audio.source.pretrained:
+        warnings.append(model.audio.detail)
+    val_seqs = load_split(ctx, poser, splits["val"], config, warnings)
+    val = _val_error_mm(model, val_seqs, subject)
+    save_trained(ctx.out(trained_model_file(layout, s)), model, stats, subject, fps, config)
+    ctx.report(metrics={"iterations": result.iterations, "seconds": result.seconds,
+                        "seconds_per_iteration": result.seconds_per_iteration, "train_sequences": len(train_seqs),
+                        "val_sequences": len(val_seqs), "val_vertex_error_mm": val,
+                        "wav2vec2_pretrained": model.audio.source.pretrained, "photo_step": result.photo,
+                        "resumed_from": result.resumed_from,
+                        **{f"loss_{k}": v for k, v in result.losses.items()}},
+               warnings=warnings)
+
+
+def _val_error_mm(model, seqs, subject) -> float | None:
+    from training.speech.train import predict_offsets
+
+    if not seqs:
+        return None
+    errs = []
+    for q in seqs:
+        pred = subject.template + predict_offsets(model, q.waveform, q.n_frames)
+        errs.append(float(np.linalg.norm(pred - q.vertices, axis=-1).mean()) * 1000)
+    return float(np.mean(errs))

@@ -1,0 +1,53 @@
+"""The `speech` step: the audio-driven sequence model of one subject (paper Sec. 4.2, App. B)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gsdata.layout import Layout
+from gsdata.step import Item, RunContext, Step
+from training.config import TrainConfig
+
+MODEL_DIR = "speech"
+RESUME_DIR = "speech-resume"
+"""Checkpoints live outside the step's outputs, so a killed run resumes where it stopped."""
+
+
+class Speech(Step):
+    name = "speech"
+    help = "the audio-driven speech model of a subject: wav2vec2 features -> lip / wrinkle / expression -> vertices"
+    version = "1"
+    axes = ("subject",)
+    config = TrainConfig
+    after = ("track", "split", "flame-model")
+
+    reads = ("speech",)
+
+    def inputs(self, layout: Layout, item: Item, params: TrainConfig) -> list[Path]:
+        s = item.subject
+        paths = [layout.flame_model_dir, layout.splits_file(s)]
+        for q in layout.sequences(s):
+            paths += [layout.sequence_meta(s, q), layout.tracking_npz(s, q), layout.audio_speech(s, q),
+                      layout.images_root(s, q, params.speech.data.wrinkle_downscale)]
+        return paths
+
+    def outputs(self, layout: Layout, item: Item, params: TrainConfig) -> list[Path]:
+        return [layout.training_dir(item.subject, MODEL_DIR)]
+
+    def run(self, ctx: RunContext) -> None:
+        from training.speech.run import train_subject
+
+        train_subject(ctx)
+
+
+SPEECH_STEPS = (Speech(),)
+
+
+def trained_model_file(layout: Layout, subject: str) -> Path:
+    from training.speech.artifact import MODEL_FILE
+
+    return layout.training_dir(subject, MODEL_DIR) / MODEL_FILE
+
+
+def resume_checkpoint(layout: Layout, subject: str, params_key: str) -> Path:
+    return layout.training_dir(subject, RESUME_DIR) / f"{params_key[:16]}.pt"
