@@ -14,6 +14,7 @@ BENCHMARKS = {
     "track": "benchmarks.bench_track",
     "splat": "benchmarks.bench_splat",
     "report": "benchmarks.bench_report",
+    "speech": "benchmarks.bench_speech",
 }
 
 

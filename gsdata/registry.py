@@ -72,6 +72,8 @@ STAGES: tuple[StageEntry, ...] = (
                "training.splat.command", "Differentiable Gaussian splatting renderer", steps=False),
     StageEntry("train", "train the Gaussian avatar and the speech model", "training.steps",
                "Gaussian avatar (paper Sec. 4.1) / Speech model (paper Sec. 4.2)"),
+    StageEntry("animate", "drive a subject's speech model with an audio file: meshes and a video",
+               "training.speech.command", "Speech model (paper Sec. 4.2)", steps=False),
     StageEntry("release", "package a versioned release with checksums and a datasheet", None,
                "Dataset release"),
     StageEntry("eval", "judge stages against a synthetic rig's ground truth (the only reader of it)",

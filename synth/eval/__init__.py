@@ -13,5 +13,6 @@ EVALUATORS: dict[str, str] = {
     "matte": "synth.eval.matting",
     "landmarks": "synth.eval.landmarks",
     "track": "synth.eval.track",
+    "speech": "synth.eval.speech",
 }
 """`gsdata eval --stage` name -> the module judging that stage, in pipeline order."""

@@ -6,6 +6,7 @@ The JSON printed is ``{stage: {"metrics": {name: number or bool}}}``.
 from __future__ import annotations
 
 import importlib
+import inspect
 import json
 import math
 from pathlib import Path
@@ -17,7 +18,7 @@ from gsdata.step import ItemFilter
 from synth.eval import EVALUATORS
 
 
-def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: bool) -> int:
+def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: bool, ablate: bool = False) -> int:
     layout = open_root(root)
     gt = Path(gt)
     if not gt.is_dir():
@@ -29,8 +30,9 @@ def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: 
     unable: list[str] = []
     for name in wanted:
         evaluate = importlib.import_module(EVALUATORS[name]).evaluate
+        extra = {"ablate": True} if ablate and "ablate" in inspect.signature(evaluate).parameters else {}
         try:
-            metrics = evaluate(layout, gt, flt)
+            metrics = evaluate(layout, gt, flt, **extra)
         except (OSError, ValueError, KeyError, GsdataError) as exc:
             # A stage that has not run on this root, or truth that lacks what it needs.
             unable.append(f"{name} ({type(exc).__name__}: {exc})")

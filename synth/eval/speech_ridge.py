@@ -18,7 +18,7 @@ def mfcc(samples: np.ndarray, rate: int) -> np.ndarray:
 
     win, hop = int(WINDOW_S * rate), int(HOP_S * rate)
     padded = np.pad(samples.astype(np.float64), (win // 2, win))
-    n = max(1, (len(padded) - win) // hop + 1)
+    n = len(samples) // hop + 1  # frame k is centred on sample k * hop
     frames = np.lib.stride_tricks.sliding_window_view(padded, win)[::hop][:n] * np.hanning(win)
     n_fft = 1 << (win - 1).bit_length()
     power = np.abs(np.fft.rfft(frames, n_fft)) ** 2

@@ -2,43 +2,57 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from gsdata.config import params_hash
+from gsdata.layout import Layout
 from gsdata.step import RunContext
 from training.speech.config import SpeechConfig
 from training.speech.data import CanonicalPoser, SpeechDataError, load_sequence, read_splits, subject_shape
 
 
-def load_split(ctx: RunContext, poser: CanonicalPoser, names: list[str], config: SpeechConfig,
+def load_split(layout: Layout, subject: str, poser: CanonicalPoser, names: list[str], config: SpeechConfig,
                warnings: list[str]):
     """The split's sequences that can be read; the others are named in the warnings and left out."""
     seqs = []
     for q in names:
         try:
-            seqs.append(load_sequence(ctx.layout, ctx.item.subject, q, poser, config))
+            seqs.append(load_sequence(layout, subject, q, poser, config))
         except (SpeechDataError, ValueError, OSError) as exc:
             warnings.append(f"sequence {q} left out: {exc}")
     return seqs
 
 
 def train_subject(ctx: RunContext) -> None:
+    """The speech step's run: train, write model.pt into the step's staged output, report."""
+    from training.speech.steps import trained_model_file
+
+    layout, s = ctx.layout, ctx.item.subject
+    metrics, warnings = fit_subject(layout, s, ctx.params.speech, ctx.out(trained_model_file(layout, s)),
+                                    ctx.threads(0))
+    ctx.report(metrics=metrics, warnings=warnings)
+
+
+def fit_subject(layout: Layout, s: str, config: SpeechConfig, model_path: Path,
+                threads: int) -> tuple[dict[str, float | int | bool | None], list[str]]:
+    """Train subject s's model on its train split (resuming a checkpoint of the same config), write it to
+    model_path; the metrics and warnings of the run."""
     import torch
 
     from gsdata.records.sequence import read_sequence_meta
     from training.speech.artifact import save_trained
-    from training.speech.steps import resume_checkpoint, trained_model_file
+    from training.speech.steps import resume_checkpoint
     from training.speech.train import train
 
-    config: SpeechConfig = ctx.params.speech
-    layout, s = ctx.layout, ctx.item.subject
-    torch.set_num_threads(ctx.threads(0))
+    torch.set_num_threads(threads)
     splits = read_splits(layout, s)
     if not splits["train"]:
         raise SpeechDataError(f"{layout.splits_file(s)}: the train split is empty")
     poser = CanonicalPoser(layout)
     warnings: list[str] = []
-    train_seqs = load_split(ctx, poser, splits["train"], config, warnings)
+    train_seqs = load_split(layout, s, poser, splits["train"], config, warnings)
     if not train_seqs:
         raise SpeechDataError(f"{layout.splits_file(s)}: no train sequence could be read: {'; '.join(warnings)}")
     subject = poser.subject(subject_shape(layout, s, train_seqs[0].name))
@@ -53,16 +67,15 @@ def train_subject(ctx: RunContext) -> None:
                         "the alternating phase trains L_vertices only")
     if not model.audio.source.pretrained:
         warnings.append(model.audio.detail)
-    val_seqs = load_split(ctx, poser, splits["val"], config, warnings)
+    val_seqs = load_split(layout, s, poser, splits["val"], config, warnings)
     val = _val_error_mm(model, val_seqs, subject)
-    save_trained(ctx.out(trained_model_file(layout, s)), model, stats, subject, fps, config)
-    ctx.report(metrics={"iterations": result.iterations, "seconds": result.seconds,
+    save_trained(model_path, model, stats, subject, fps, config)
+    return ({"iterations": result.iterations, "seconds": result.seconds,
                         "seconds_per_iteration": result.seconds_per_iteration, "train_sequences": len(train_seqs),
                         "val_sequences": len(val_seqs), "val_vertex_error_mm": val,
                         "wav2vec2_pretrained": model.audio.source.pretrained, "photo_step": result.photo,
                         "resumed_from": result.resumed_from,
-                        **{f"loss_{k}": v for k, v in result.losses.items()}},
-               warnings=warnings)
+                        **{f"loss_{k}": v for k, v in result.losses.items()}}, warnings)
 
 
 def _val_error_mm(model, seqs, subject) -> float | None:
