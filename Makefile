@@ -46,7 +46,7 @@ bench: setup
 
 train: setup
 	@if [ -z "$(SUBJECT)" ]; then echo "usage: make train SUBJECT=<id> [ROOT=<dataset root>]"; exit 2; fi
-	$(GS) train --root $(ROOT) --subject $(SUBJECT)
+	$(GS) train --root $(ROOT) --subject $(if $(shell echo '$(SUBJECT)' | grep -E '^[0-9]+$$'),S$(SUBJECT),$(SUBJECT))
 
 release: setup
 	$(GS) release --root $(ROOT) --version $(VERSION)

@@ -12,6 +12,8 @@ class SynthRigConfig:
 
     subjects: int = 1
     """Subjects to record (each gets its own identity shape and takes)."""
+    first_subject: int = 1
+    """Number of the first subject (ids S<n>, numbered on from it, as the paper numbers its subjects 1-6)."""
     cameras: int = 4
     """Cameras on the arc (the paper's rig has 16)."""
     sentences: int = 3

@@ -76,7 +76,7 @@ def plan_session(config: SynthRigConfig, serials: list[str]) -> SessionPlan:
     """Takes of every subject, with the faults placed on concrete takes, cameras and frames."""
     faults = FaultSet.parse(config.faults)
     rng = np.random.default_rng([config.seed, 1])
-    subjects = tuple(f"S{i + 1}" for i in range(config.subjects))
+    subjects = tuple(f"S{config.first_subject + i}" for i in range(config.subjects))
     missing = serials[-1] if Fault.MISSING_CAMERA in faults and len(serials) >= 3 else None
     recording = [s for s in serials if s != missing]
     takes: list[TakePlan] = []
