@@ -59,3 +59,21 @@ def install_tracking(layout: Layout, truth: TruthLayout) -> list[str]:
                 "files": files})
             written.append(q)
     return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m synth.speech_rig ROOT GT`: write the speech rig root's tracking from its ground truth."""
+    import argparse
+    from pathlib import Path
+
+    parser = argparse.ArgumentParser(prog="python -m synth.speech_rig", description=main.__doc__)
+    parser.add_argument("root", type=Path, help="the dataset root (after ingest, split and flame-model)")
+    parser.add_argument("gt", type=Path, help="the rig's ground_truth folder")
+    args = parser.parse_args(argv)
+    written = install_tracking(Layout(args.root.absolute()), TruthLayout(args.gt.absolute()))
+    print(f"speech rig: tracking of {len(written)} sequence(s) written from the performance ({SOURCE})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -85,22 +85,22 @@ def test_tiny_model_learns_lip_motion_from_audio(tmp_path):
 
 
 def test_a_killed_run_resumes_to_the_same_weights(tmp_path, monkeypatch):
-    seqs, subject = toy_data(n=3, frames=30)
-    config = tiny_config(encoders=8, vertices=8, every=5)
+    seqs, subject = toy_data(n=2, frames=20)
+    config = tiny_config(encoders=4, vertices=4, every=3)
     straight, _, _ = train_mod.train(seqs, subject, FPS, config, tmp_path / "a.pt")
     real = train_mod._iteration
 
-    def dies_at_12(i, *args):
-        if i == 12:
+    def dies_at_7(i, *args):
+        if i == 7:
             raise KeyboardInterrupt
         return real(i, *args)
 
-    monkeypatch.setattr(train_mod, "_iteration", dies_at_12)
+    monkeypatch.setattr(train_mod, "_iteration", dies_at_7)
     with pytest.raises(KeyboardInterrupt):
         train_mod.train(seqs, subject, FPS, config, tmp_path / "b.pt")
     monkeypatch.setattr(train_mod, "_iteration", real)
     resumed, _, result = train_mod.train(seqs, subject, FPS, config, tmp_path / "b.pt")
-    assert result.resumed_from == 10
+    assert result.resumed_from == 6
     for (k, a), b in zip(straight.state_dict().items(), resumed.state_dict().values()):
         assert torch.allclose(a, b, atol=1e-5), k
 
