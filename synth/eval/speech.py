@@ -145,7 +145,7 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: bool = False) ->
     from training.speech.artifact import load_trained
     from training.speech.audio import load_waveform
     from training.speech.data import CanonicalPoser, frame_clock_audio, load_sequence, read_splits
-    from training.speech.steps import trained_model_file
+    from training.speech.paths import trained_model_file
 
     truth = TruthLayout(Path(gt))
     poser = CanonicalPoser(layout)

@@ -17,8 +17,6 @@ from training.speech.data import SubjectModel
 from training.speech.model import Sizes, SpeechModel
 from training.speech.train import Stats, build_model, predict_offsets
 
-MODEL_FILE = "model.pt"
-
 
 @dataclass(frozen=True, eq=False)
 class TrainedSpeech:

@@ -26,7 +26,7 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
     from training.speech import animate
     from training.speech.artifact import load_trained
     from training.speech.audio import load_waveform
-    from training.speech.steps import trained_model_file
+    from training.speech.paths import trained_model_file
 
     layout = open_root(args.root)
     flt = item_filter(args)

@@ -27,7 +27,7 @@ def load_split(layout: Layout, subject: str, poser: CanonicalPoser, names: list[
 
 def train_subject(ctx: RunContext) -> None:
     """The speech step's run: train, write model.pt into the step's staged output, report."""
-    from training.speech.steps import trained_model_file
+    from training.speech.paths import trained_model_file
 
     layout, s = ctx.layout, ctx.item.subject
     metrics, warnings = fit_subject(layout, s, ctx.params.speech, ctx.out(trained_model_file(layout, s)),
@@ -43,7 +43,7 @@ def fit_subject(layout: Layout, s: str, config: SpeechConfig, model_path: Path,
 
     from gsdata.records.sequence import read_sequence_meta
     from training.speech.artifact import save_trained
-    from training.speech.steps import resume_checkpoint
+    from training.speech.paths import resume_checkpoint
     from training.speech.train import train
 
     torch.set_num_threads(threads)

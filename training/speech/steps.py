@@ -7,10 +7,7 @@ from pathlib import Path
 from gsdata.layout import Layout
 from gsdata.step import Item, RunContext, Step
 from training.config import TrainConfig
-
-MODEL_DIR = "speech"
-RESUME_DIR = "speech-resume"
-"""Checkpoints live outside the step's outputs, so a killed run resumes where it stopped."""
+from training.speech.paths import MODEL_DIR
 
 
 class Speech(Step):
@@ -41,13 +38,3 @@ class Speech(Step):
 
 
 SPEECH_STEPS = (Speech(),)
-
-
-def trained_model_file(layout: Layout, subject: str) -> Path:
-    from training.speech.artifact import MODEL_FILE
-
-    return layout.training_dir(subject, MODEL_DIR) / MODEL_FILE
-
-
-def resume_checkpoint(layout: Layout, subject: str, params_key: str) -> Path:
-    return layout.training_dir(subject, RESUME_DIR) / f"{params_key[:16]}.pt"
