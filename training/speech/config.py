@@ -91,6 +91,10 @@ class SpeechConfig:
     """The audio-driven sequence model of Sec. 4.2 and its training (App. B)."""
 
     model: SpeechModelConfig = field(default_factory=SpeechModelConfig)
+    """Network sizes and the Table 4 switches."""
     audio: SpeechAudioConfig = field(default_factory=SpeechAudioConfig)
+    """The wav2vec2 feature extractor."""
     schedule: SpeechScheduleConfig = field(default_factory=SpeechScheduleConfig)
+    """App. B's iterations, optimiser and checkpoints."""
     data: SpeechDataConfig = field(default_factory=SpeechDataConfig)
+    """Wrinkle features and sequence crops."""
