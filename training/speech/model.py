@@ -126,20 +126,23 @@ class SpeechModel(nn.Module):
         """Expression2Latent and the decoder (Eq. 17)."""
         return [self.expr2latent, self.decoder]
 
-    def forward(self, waveform: torch.Tensor, n_frames: int) -> SpeechOutput:
-        return self.from_features(self.audio(waveform, n_frames))
+    def forward(self, waveform: torch.Tensor, n_frames: int, decode: bool = True) -> SpeechOutput:
+        return self.from_features(self.audio(waveform, n_frames), decode)
 
-    def from_features(self, audio: torch.Tensor) -> SpeechOutput:
-        """The networks after the audio conv stack, from its per-frame features (B, T, 512)."""
+    def from_features(self, audio: torch.Tensor, decode: bool = True) -> SpeechOutput:
+        """The networks after the audio conv stack, from its per-frame features (B, T, 512); without
+        decode the offsets are left empty (the encoders' phase does not need them)."""
         audio = self.audio.project(audio)
         c, lip = self.lip(audio)
         w, wrinkle = self.wrinkle(torch.cat([audio, c], -1))
         if not self.config.wrinkle_features:
             w = torch.zeros_like(w)
         _, expr = self.expression(torch.cat([c, w], -1))
-        motion = torch.cat([c, self.expr2latent(expr)], -1)
-        offsets = self.decoder(motion) * OFFSET_UNIT_M
         b, t = lip.shape[:2]
+        offsets = torch.empty(b, t, 0, 3)
+        if decode:
+            motion = torch.cat([c, self.expr2latent(expr)], -1)
+            offsets = self.decoder(motion) * OFFSET_UNIT_M
         return SpeechOutput(lip=lip.view(b, t, -1, 3) * OFFSET_UNIT_M, wrinkle=wrinkle, expr=expr, offsets=offsets,
                             lip_latent=c, wrinkle_latent=w)
 

@@ -92,16 +92,16 @@ def batch_of(seq: SpeechSequence, subject: SubjectModel, stats: Stats, rate: int
     offs = seq.vertices[start:start + n] - subject.template
     expr = (seq.expr[start:start + n] - stats.expr_mean) / stats.expr_std
     wr = None if seq.wrinkle is None else (seq.wrinkle[start:start + n] - stats.wrinkle_mean) / stats.wrinkle_std
-    as_t = lambda x: torch.from_numpy(np.ascontiguousarray(x, np.float32))[None]  # noqa: E731
+    as_t = lambda x: torch.from_numpy(np.array(x, np.float32))[None]  # noqa: E731
     feats = None if features is None else as_t(features[start:start + n])
     return Batch(as_t(wave), feats, as_t(offs), as_t(expr), None if wr is None else as_t(wr), n,
                  seq.frames[start:start + n])
 
 
-def run_model(model: SpeechModel, batch: Batch):
+def run_model(model: SpeechModel, batch: Batch, decode: bool = True):
     if batch.features is not None:
-        return model.from_features(batch.features)
-    return model(batch.waveform, batch.n_frames)
+        return model.from_features(batch.features, decode)
+    return model(batch.waveform, batch.n_frames, decode)
 
 
 def frozen_features(model: SpeechModel, seqs: list[SpeechSequence]) -> dict[str, np.ndarray] | None:
@@ -119,7 +119,7 @@ def build_model(sizes: Sizes, config: SpeechConfig, seed: int) -> SpeechModel:
 
 def encoder_loss(model: SpeechModel, batch: Batch, lips: np.ndarray) -> dict[str, torch.Tensor]:
     """Eq. 9 (lip vertices, mm), Eq. 10 (wrinkle features, when the frames gave any), Eq. 11 (expressions)."""
-    out = run_model(model, batch)
+    out = run_model(model, batch, decode=False)
     losses = {"lip": sequence_l2(out.lip / OFFSET_UNIT_M, batch.vertices[:, :, lips] / OFFSET_UNIT_M),
               "expr": sequence_l2(out.expr, batch.expr)}
     if batch.wrinkle is not None and model.config.wrinkle_features:
