@@ -172,7 +172,7 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: bool = False) ->
                                       frame_windows(wave, rate, len(frames), fps, RIDGE_CONTEXT)))
         if not tests:
             raise ValueError(f"{layout.splits_file(s)}: no test sequence with ground truth")
-        metrics.update(_scores([trained.vertices(t.waveform)[:len(t.gt)] for t in tests], tests, trained.subject))
+        metrics.update(_scores([trained.vertices(t.waveform, len(t.gt)) for t in tests], tests, trained.subject))
         train_seqs = [load_sequence(layout, s, q, poser, trained.config) for q in splits["train"]]
         ridge = RidgeBaseline.fit([frame_windows(q.waveform, rate, q.n_frames, fps, RIDGE_CONTEXT) for q in train_seqs],
                                   [q.vertices - trained.subject.template for q in train_seqs], RIDGE_CONTEXT,
@@ -200,6 +200,6 @@ def _ablations(train_seqs, tests, trained) -> dict[str, float]:
             model, stats, _ = train(train_seqs, trained.subject, trained.fps, config, Path(tmp) / "ck.pt",
                                     label=f"ablation {name}")
         variant = TrainedSpeech(model, stats, trained.subject, trained.fps, config)
-        out.update(_scores([variant.vertices(t.waveform)[:len(t.gt)] for t in tests], tests, trained.subject,
+        out.update(_scores([variant.vertices(t.waveform, len(t.gt)) for t in tests], tests, trained.subject,
                            f"_{name}"))
     return out

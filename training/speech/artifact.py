@@ -28,10 +28,12 @@ class TrainedSpeech:
     fps: float
     config: SpeechConfig
 
-    def vertices(self, waveform: np.ndarray) -> np.ndarray:
-        """(T, V, 3) float32 canonical vertices for a waveform at the config's rate, at the rig's fps."""
+    def vertices(self, waveform: np.ndarray, n_frames: int | None = None) -> np.ndarray:
+        """(T, V, 3) float32 canonical vertices for a waveform at the config's rate, at the rig's fps
+        (n_frames of them when given, else as many as the audio covers)."""
         rate = self.config.audio.sample_rate
-        n_frames = max(1, int(np.floor(len(waveform) / rate * self.fps)))
+        if n_frames is None:
+            n_frames = max(1, int(np.floor(len(waveform) / rate * self.fps + 1e-6)))
         need = int(round(n_frames / self.fps * rate))
         wave = np.zeros(max(need, 400), np.float32)
         wave[:min(len(waveform), len(wave))] = waveform[:len(wave)]
