@@ -131,6 +131,7 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float, audio: np.ndar
 def write_meshes(out: Path, vertices: np.ndarray, faces: np.ndarray, fps: float, ply: bool) -> list[Path]:
     """out.npz (vertices (T, V, 3) m, faces, fps) and, with ply, one PLY per frame beside it (trimesh)."""
     npz = out.with_suffix(".npz")
+    npz.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(npz, vertices=vertices.astype(np.float32), faces=np.asarray(faces, np.int32), fps=fps)
     files = [npz]
     if ply:
