@@ -16,6 +16,7 @@ BENCHMARKS = {
     "report": "benchmarks.bench_report",
     "release": "benchmarks.bench_release",
     "avatar": "benchmarks.bench_avatar",
+    "speech": "benchmarks.bench_speech",
 }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from training.speech.config import SpeechConfig
 from training.splat.settings import SplatSettings
 
 
@@ -153,7 +154,9 @@ class AvatarConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """The train stage: the Gaussian avatar (and, merged later, the speech model)."""
+    """The train stage: the Gaussian avatar and the speech model, each step keyed by its own group."""
 
     avatar: AvatarConfig = field(default_factory=AvatarConfig)
-    """The Gaussian avatar."""
+    """The Gaussian avatar (paper Sec. 4.1)."""
+    speech: SpeechConfig = field(default_factory=SpeechConfig)
+    """The audio-driven sequence model (paper Sec. 4.2)."""

@@ -1,4 +1,5 @@
-"""The `gsdata train` stage: the Gaussian avatar (`avatar`) of each subject, from its GaussianAvatars export.
+"""The `gsdata train` stage: each subject's Gaussian avatar (`avatar`, from its GaussianAvatars export) and
+speech model (`speech`).
 
 `gsdata train --from-export DIR --flame-dir DIR -o OUT` trains on a GaussianAvatars folder made elsewhere
 (VHAP / GaussianAvatars) without a dataset root.
@@ -15,6 +16,7 @@ from gsdata.layout import Layout
 from gsdata.registry import Stage
 from gsdata.step import Item, RunContext, Step
 from training.config import TrainConfig
+from training.speech.steps import SPEECH_STEPS
 
 
 class Avatar(Step):
@@ -89,10 +91,12 @@ def _command(args: argparse.Namespace, config: TrainConfig) -> int:
     return 0
 
 
-STEPS = (Avatar(),)
+STEPS = (Avatar(), *SPEECH_STEPS)
 
 STAGE = Stage(description="Train each subject's Gaussian avatar (GaussianSpeech Sec. 4.1) on its GaussianAvatars "
               "export: Gaussians bound to FLAME faces, teeth subdivided, densified by screen-space gradient, "
               "volume-based top-K pruning, colour from an MLP of expression, latent and view direction; "
-              "--from-export trains on a GaussianAvatars folder made by other tools.",
+              "--from-export trains on a GaussianAvatars folder made by other tools. Then the speech model (Sec. 4.2): "
+              "wav2vec2 conv features, lip / wrinkle / expression encoders, a masked transformer decoder to FLAME "
+              "vertex offsets.",
               config=TrainConfig, steps=STEPS, add_arguments=_arguments, command=_command)

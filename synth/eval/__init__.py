@@ -14,5 +14,6 @@ EVALUATORS: dict[str, str] = {
     "landmarks": "synth.eval.landmarks",
     "track": "synth.eval.track",
     "avatar": "synth.eval.avatar",
+    "speech": "synth.eval.speech",
 }
 """`gsdata eval --stage` name -> the module judging that stage, in pipeline order."""
