@@ -91,7 +91,8 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         out = tmp_path_factory.mktemp("demo") / "demo"
         # the avatar trains a few iterations here (its quality is measured by make demo and gsdata eval)
         main(["--out", str(out), "--cameras", "3", "--sentences", "1", "--faults", "all",
-              "--set", f"avatar.avatar.iterations={DEMO_AVATAR_ITERATIONS}", "--set", "avatar.avatar.log_every=5"])
+              "--set", f"avatar.avatar.iterations={DEMO_AVATAR_ITERATIONS}", "--set", "avatar.avatar.log_every=5",
+              *DEMO_SPEECH_SETS])
     finally:
         if saved is not None:
             os.environ["GSDATA_PLUGINS"] = saved
@@ -100,6 +101,10 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 DEMO_AVATAR_ITERATIONS = 60
 """Avatar iterations of the demo fixture: enough to check the chain and that training lowers the loss."""
+DEMO_SPEECH_SETS = ("--set", "speech.speech.schedule.encoder_iterations=3", "--set",
+                    "speech.speech.schedule.vertex_iterations=3", "--set", "speech.speech.audio.train_encoder=false")
+"""The demo fixture's speech model: a few iterations on frozen (random) audio features, to check the chain
+(its quality is the speech rig's, measured by gsdata eval)."""
 DEMO_TIMEOUT_S = 2700
 """Limit of a test that may build the demo fixture (the whole chain: ~10-15 min on 2 quiet cores)."""
 SHARED_FIXTURE_GROUPS = {"demo_run": "demo", "ci_root": "ci-rig", "ci_rig": "ci-rig", "slurm_cluster": "slurm"}

@@ -55,12 +55,13 @@ class SpeechAudioConfig:
 class SpeechScheduleConfig:
     """App. B's schedule: encoders, then vertices only, then alternating vertices / photometric."""
 
-    encoder_iterations: int = 10_000
-    """Iterations training the three encoders on Eq. 9-11 (one sequence each; the paper: 10K)."""
-    vertex_iterations: int = 2_000
-    """Iterations with L_vertices alone (Eq. 16; the paper: 2K)."""
-    alternating_iterations: int = 88_000
-    """Iterations alternating (a) L_vertices and (b) L_photo (the paper's total is 100K)."""
+    encoder_iterations: int = 100
+    """Iterations training the three encoders on Eq. 9-11 (one sequence each; >= 0). CPU default; the paper
+    trains 10K on a GPU."""
+    vertex_iterations: int = 200
+    """Iterations with L_vertices alone (Eq. 16; >= 0). CPU default; the paper: 2K."""
+    alternating_iterations: int = 0
+    """Iterations alternating (a) L_vertices and (b) L_photo (>= 0). CPU default 0; the paper's total is 100K."""
     learning_rate: float = 1e-4
     """Adam learning rate (the paper: 1e-4)."""
     photo_weight: float = 1.0
