@@ -17,6 +17,7 @@ from gsdata.errors import GsdataError
 from gsdata.geometry.camera import CalibratedCamera, pyramid_intrinsics
 from gsdata.layout import DOWNSCALES, Layout
 from gsdata.media.image import read_alpha, read_rgb
+from gsdata.media.wav import read_audio
 from gsdata.records.cameras import subject_cameras_in_order
 from gsdata.records.sequence import SequenceMeta, read_sequence_meta
 
@@ -147,11 +148,8 @@ def _resized(alpha: np.ndarray, w: int, h: int) -> np.ndarray:
 def _speech(path: Path) -> tuple[np.ndarray | None, int]:
     if not path.is_file():
         return None, 16000
-    from scipy.io import wavfile
-
-    rate, data = wavfile.read(path)
-    data = data / float(np.iinfo(data.dtype).max) if data.dtype.kind == "i" else data
-    return np.asarray(data, np.float32).reshape(len(data), -1)[:, 0], int(rate)
+    audio = read_audio(path)
+    return audio.channels[0], audio.sample_rate
 
 
 def _alignment(path: Path) -> tuple[tuple[tuple[str, float, float], ...], ...]:

@@ -24,22 +24,23 @@ class SpeechFileError(ValueError):
 def read_speech(path: Path) -> tuple[np.ndarray, int]:
     """(N,) float32 samples of a mono WAV file at ALIGN_RATE Hz (higher rates are resampled)
     and that rate. Refuses other channel counts, lower rates and empty files, naming the file."""
-    import numpy as np
-    from scipy.io import wavfile
-
     from capture.align.take import ALIGN_RATE, to_align_rate
+    from gsdata.media.wav import WavFormatError, read_audio
 
-    rate, data = wavfile.read(path)
-    if data.ndim != 1:
-        raise SpeechFileError(f"{path}: expected mono speech audio, got {data.shape[1]} channels")
+    try:
+        audio = read_audio(path)
+    except WavFormatError as error:
+        raise SpeechFileError(str(error)) from error
+    rate, data = audio.sample_rate, audio.channels
+    if len(data) != 1:
+        raise SpeechFileError(f"{path}: expected mono speech audio, got {len(data)} channels")
+    data = data[0]
     if rate < ALIGN_RATE:
         raise SpeechFileError(f"{path}: speech audio is {rate} Hz, expected at least {ALIGN_RATE} Hz "
                               f"(the aligners' acoustic models need the band up to {ALIGN_RATE // 2} Hz)")
     if data.size == 0:
         raise SpeechFileError(f"{path}: speech audio has no samples")
-    if data.dtype.kind == "i":
-        data = data / float(np.iinfo(data.dtype).max)
-    return to_align_rate(data.astype(np.float32), int(rate)), ALIGN_RATE
+    return to_align_rate(data, int(rate)), ALIGN_RATE
 
 
 def alignment_document(layout: Layout, item: Item, meta: SequenceMeta, result, config: AlignConfig,

@@ -97,3 +97,44 @@ def resample(samples: np.ndarray, rate: int, target: int) -> np.ndarray:
 
     g = math.gcd(rate, target)
     return resample_poly(samples.astype(np.float64), target // g, rate // g).astype(np.float32)
+
+
+def read_audio(path: Path) -> WavAudio:
+    """Any WAV file scipy reads (PCM 8 / 16 / 24 / 32-bit, float 32 / 64; any rate and channel count): the
+    rig's PCM recordings, ingest's float32 16 kHz speech, a user's audio for `gsdata animate`. Channels (C,N)
+    float32; integer samples scaled as `read_wav` does (x / (2**(bits-1) - 1), unsigned 8-bit centred on 128),
+    float samples as stored. `bits` is 32 or 64 for float files. A file that is no WAV, empty of samples or
+    not finite raises WavFormatError naming it."""
+    from scipy.io import wavfile
+
+    path = Path(path)
+    try:
+        rate, data = wavfile.read(path)
+    except (ValueError, OSError, EOFError) as error:
+        raise WavFormatError(f"{path}: not a readable WAV file: {error}") from error
+    data = np.asarray(data)
+    if data.size == 0:
+        raise WavFormatError(f"{path}: the audio has no samples")
+    data = data.reshape(len(data), -1)
+    if data.dtype.kind == "u":
+        bits, samples = 8, (data.astype(np.float64) - 128.0) / 127.0
+    elif data.dtype.kind == "i":
+        bits = 8 * data.dtype.itemsize
+        # scipy returns 24-bit samples left-justified in int32: their scale is that of 32-bit ones
+        samples = data.astype(np.float64) / float((1 << (bits - 1)) - 1)
+    elif data.dtype.kind == "f":
+        bits, samples = 8 * data.dtype.itemsize, data.astype(np.float64)
+        if not np.all(np.isfinite(samples)):
+            raise WavFormatError(f"{path}: float samples that are not finite (NaN or infinity)")
+    else:
+        raise WavFormatError(f"{path}: samples of type {data.dtype}, expected PCM or float")
+    return WavAudio(channels=np.ascontiguousarray(samples.T.astype(np.float32)), sample_rate=int(rate), bits=bits)
+
+
+def read_mono(path: Path, rate: int | None = None) -> tuple[np.ndarray, int]:
+    """(N,) float32 of a WAV file's channels averaged, resampled to `rate` Hz when given, and its rate."""
+    audio = read_audio(path)
+    mono = audio.channels.astype(np.float64).mean(axis=0)
+    if rate is not None and rate != audio.sample_rate:
+        return resample(mono, audio.sample_rate, rate), rate
+    return mono.astype(np.float32), audio.sample_rate

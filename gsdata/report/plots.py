@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gsdata.media.wav import read_audio
 from gsdata.records.alignment import Word
 from gsdata.records.sequence import SequenceMeta
 
@@ -23,14 +24,9 @@ def _pyplot():
 
 
 def read_wav(path: Path) -> tuple[int, np.ndarray]:
-    """(rate, (N, C) float32 samples in [-1, 1]) of a PCM or float WAV file."""
-    from scipy.io import wavfile
-
-    rate, data = wavfile.read(path)
-    data = np.asarray(data)
-    if data.dtype.kind in "iu":
-        data = data.astype(np.float32) / float(np.iinfo(data.dtype).max)
-    return int(rate), data.reshape(len(data), -1).astype(np.float32)
+    """(rate, (N, C) float32 samples) of a PCM or float WAV file (gsdata.media.wav.read_audio)."""
+    audio = read_audio(path)
+    return audio.sample_rate, audio.channels.T
 
 
 def wav_seconds(path: Path) -> float:

@@ -91,18 +91,9 @@ class AudioFileError(ValueError):
 def load_waveform(path: Path, rate: int) -> np.ndarray:
     """(N,) float32 mono at `rate` Hz from a WAV file of any rate, PCM or float, mono or multichannel
     (channels averaged)."""
-    from scipy.io import wavfile
-
-    from gsdata.media.wav import resample
+    from gsdata.media.wav import WavFormatError, read_mono
 
     try:
-        file_rate, data = wavfile.read(path)
-    except (ValueError, OSError) as exc:
-        raise AudioFileError(f"{path}: not a readable WAV file: {exc}") from exc
-    if data.size == 0:
-        raise AudioFileError(f"{path}: the audio has no samples")
-    if data.dtype.kind in "iu":
-        info = np.iinfo(data.dtype)
-        data = (data.astype(np.float64) - (info.max + 1 + info.min) / 2) / (info.max + 1)
-    mono = data.astype(np.float64).reshape(len(data), -1).mean(axis=1)
-    return resample(mono, int(file_rate), rate) if file_rate != rate else mono.astype(np.float32)
+        return read_mono(path, rate)[0]
+    except WavFormatError as exc:
+        raise AudioFileError(str(exc)) from exc
