@@ -105,8 +105,9 @@ DEMO_SPEECH_SETS = ("--set", "speech.speech.schedule.encoder_iterations=3", "--s
                     "speech.speech.schedule.vertex_iterations=3", "--set", "speech.speech.audio.train_encoder=false")
 """The demo fixture's speech model: a few iterations on frozen (random) audio features, to check the chain
 (its quality is the speech rig's, measured by gsdata eval)."""
-DEMO_TIMEOUT_S = 2700
-"""Limit of a test that may build the demo fixture (the whole chain: ~10-15 min on 2 quiet cores)."""
+DEMO_TIMEOUT_S = 3600
+"""Limit of a test that may build the demo fixture (the whole chain: about 20 min on 2 quiet cores; it passed 45
+min of a loaded machine at track-subject, so the limit leaves room)."""
 SHARED_FIXTURE_GROUPS = {"demo_run": "demo", "ci_root": "ci-rig", "ci_rig": "ci-rig", "slurm_cluster": "slurm"}
 """Session fixtures that are expensive to build: with `pytest -n N --dist loadgroup` (make test), every test
 using one runs on the same worker, so each is built once per run, not once per worker."""

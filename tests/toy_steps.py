@@ -58,7 +58,10 @@ class ToyFrames(Step):
             fh.flush()
             if p.sleep_s:
                 marker = ctx.layout.root / "started.marker"
-                marker.write_text(str(os.getpid()))
+                # whole or not at all: a test polls for the marker and reads the pid from it at once
+                partial = marker.with_name(f".{marker.name}.{os.getpid()}")
+                partial.write_text(str(os.getpid()))
+                os.replace(partial, marker)
                 time.sleep(p.sleep_s)
             fh.write(str(value)[1:])
         staged = ctx.out(parts)

@@ -264,7 +264,9 @@ def test_train_stage_runs_the_avatar_step(scene, tmp_path):
     gsdata = str(Path(sys.executable).with_name("gsdata"))
     done = subprocess.run([gsdata, "train", "--root", str(layout.root), "--avatar.iterations", "6",
                            "--avatar.downscale", "1", "--avatar.video-frames", "2"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    # the root holds only an export: the avatar trains, the speech model (no splits, no tracking) fails by name
+    assert done.returncode == 1 and "avatar: 1/1 done" in done.stderr, done.stderr
+    assert f"speech S1: missing input {Path('subjects') / 'S1' / 'splits.json'}" in done.stderr, done.stderr
     out = layout.training_dir("S1", "avatar")
     assert (out / "checkpoint.pt").is_file() and (out / "point_cloud.ply").is_file()
     assert not layout.training_checkpoints("S1", "avatar").exists()  # the working checkpoint is cleared
