@@ -114,8 +114,8 @@ class CanonicalMesh(Step):
         for ext in ("obj", "ply"):
             write_bytes(ctx.out(ctx.layout.canonical_mesh(s, ext)), encode_mesh(mesh, ext))
         lo, hi = mesh.bounds
-        ctx.report(metrics={"n_vertices": len(mesh.vertices), "n_faces": len(mesh.faces),
-                            "extent_mm": [float(x) for x in (hi - lo) * 1000.0]},
+        extent = {f"extent_{axis}_mm": float(x) for axis, x in zip("xyz", (hi - lo) * 1000.0)}
+        ctx.report(metrics={"n_vertices": len(mesh.vertices), "n_faces": len(mesh.faces), **extent},
                    warnings=["synthetic FLAME-format head, not FLAME"] if model.synthetic else [])
 
 
