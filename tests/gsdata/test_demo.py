@@ -15,7 +15,9 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     report = json.loads((out / "report.json").read_text())
     status = {c["name"]: c["status"] for c in report["commands"]}
     assert status == {"synth-rig": "ok", "ingest": "ok", "run": "ok", "eval": "ok"}
-    assert set(EVALUATORS) <= set(report["eval"]), report["eval"]
+    # the fixture's one sentence is excluded from the splits (its take is the mismatched-take fault), so no
+    # speech model trains (the step says so) and the speech evaluator has nothing to judge
+    assert set(EVALUATORS) - {"speech"} <= set(report["eval"]), report["eval"]
     ingest = report["eval"]["ingest"]["metrics"]
     assert ingest["drops_found"] == ingest["drops_injected"]
     markdown = (out / "report.md").read_text()

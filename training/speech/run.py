@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
+from gsdata.atomic import write_bytes
 from gsdata.config import params_hash
 from gsdata.layout import Layout
 from gsdata.step import RunContext
@@ -30,6 +32,16 @@ def train_subject(ctx: RunContext) -> None:
     from training.speech.paths import trained_model_file
 
     layout, s = ctx.layout, ctx.item.subject
+    splits = read_splits(layout, s)
+    if not splits["train"]:
+        # a data state, not a failure: say why in the output folder and the report, and train nothing
+        reason = (f"{layout.splits_file(s)}: the train split is empty (its 'excluded' list says why); "
+                  f"no speech model is trained for {s}")
+        folder = ctx.out(trained_model_file(layout, s)).parent
+        folder.mkdir(parents=True, exist_ok=True)
+        write_bytes(folder / "untrained.json", json.dumps({"subject": s, "reason": reason}, indent=2).encode())
+        ctx.report(metrics={"trained": False}, warnings=[reason])
+        return
     metrics, warnings = fit_subject(layout, s, ctx.params.speech, ctx.out(trained_model_file(layout, s)),
                                     ctx.threads(0))
     ctx.report(metrics=metrics, warnings=warnings)
