@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from gsdata.geometry.camera import CalibratedCamera, pyramid_intrinsics
 from gsdata.layout import DOWNSCALES, Layout
 from gsdata.media.image import read_alpha, read_rgb
 from gsdata.media.wav import read_audio
+from gsdata.records.alignment import read_intervals
 from gsdata.records.cameras import subject_cameras_in_order
 from gsdata.records.sequence import SequenceMeta, read_sequence_meta
 
@@ -155,8 +155,7 @@ def _speech(path: Path) -> tuple[np.ndarray | None, int]:
 def _alignment(path: Path) -> tuple[tuple[tuple[str, float, float], ...], ...]:
     if not path.is_file():
         return (), ()
-    doc = json.loads(path.read_text())
-    return tuple(tuple((x["label"], float(x["start_s"]), float(x["end_s"])) for x in doc.get(key, ()))
+    return tuple(tuple((w.label, w.start_s, w.end_s) for w in read_intervals(path, key))
                  for key in ("words", "phones"))  # type: ignore[return-value]
 
 

@@ -38,8 +38,6 @@ def read_speech(path: Path) -> tuple[np.ndarray, int]:
     if rate < ALIGN_RATE:
         raise SpeechFileError(f"{path}: speech audio is {rate} Hz, expected at least {ALIGN_RATE} Hz "
                               f"(the aligners' acoustic models need the band up to {ALIGN_RATE // 2} Hz)")
-    if data.size == 0:
-        raise SpeechFileError(f"{path}: speech audio has no samples")
     return to_align_rate(data, int(rate)), ALIGN_RATE
 
 

@@ -16,7 +16,13 @@ class Word:
     end_s: float
 
 
+def read_intervals(path: Path, key: str = "words") -> list[Word]:
+    """The aligned ``key`` intervals ("words" or "phones") of alignment.json, in seconds of the sequence's
+    speech audio."""
+    doc = schema.read(Path(path), "alignment")
+    return [Word(w["label"], float(w["start_s"]), float(w["end_s"])) for w in doc.get(key, [])]
+
+
 def read_words(path: Path) -> list[Word]:
     """The aligned words of alignment.json, in seconds of the sequence's speech audio."""
-    doc = schema.read(Path(path), "alignment")
-    return [Word(w["label"], float(w["start_s"]), float(w["end_s"])) for w in doc.get("words", [])]
+    return read_intervals(path, "words")
