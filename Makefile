@@ -15,6 +15,10 @@ VERSION ?= v1
 PYTEST_ARGS ?=
 TEST_WORKERS ?= 2
 FRESH ?=
+# Python may write its bytecode caches (.venv and the tree's __pycache__, both ignored by git) even where the
+# environment sets PYTHONDONTWRITEBYTECODE, as many images do: otherwise every gsdata process the demo and the
+# tests spawn compiles torch and the repo from source again (about 8 CPU-s per process importing torch).
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: setup demo test lint bench train release clean system-deps
 
