@@ -3,12 +3,16 @@ chromium-driver, installed by scripts/install-system-deps.sh)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
 import pytest
 
 CHROMIUM = ("chromium", "chromium-browser")
+ARTIFACTS = Path(os.environ.get("GSDATA_TEST_ARTIFACTS", Path(__file__).parent.parent / "out" / "test-artifacts"))
+"""Where every screenshot is copied, to outlive pytest's temporary folders (CI keeps this folder as its
+artifacts; $GSDATA_TEST_ARTIFACTS moves it)."""
 
 
 def chrome(width: int = 1280, height: int = 1600):
@@ -29,8 +33,8 @@ def chrome(width: int = 1280, height: int = 1600):
 
 
 def screenshot(driver, path: Path, tries: int = 3) -> Path:
-    """Save and print a screenshot; software WebGL on loaded cores can keep the renderer busy past
-    chromedriver's 10 s, so it is tried again."""
+    """Save a screenshot at ``path`` and a copy of it under ARTIFACTS, and print both; software WebGL on
+    loaded cores can keep the renderer busy past chromedriver's 10 s, so it is tried again."""
     from selenium.common.exceptions import TimeoutException
 
     for attempt in range(tries):
@@ -40,5 +44,8 @@ def screenshot(driver, path: Path, tries: int = 3) -> Path:
         except TimeoutException:
             if attempt == tries - 1:
                 raise
-    print(f"screenshot: {path}")
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    kept = ARTIFACTS / path.name
+    shutil.copyfile(path, kept)
+    print(f"screenshot: {path} (kept as {kept})")
     return path
