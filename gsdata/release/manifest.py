@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,8 @@ class ArchiveEntry:
         return cls(**{**doc, "members": tuple(MemberEntry(**m) for m in doc["members"])})
 
     def to_json(self) -> dict[str, Any]:
-        return {**asdict(self), "members": [asdict(m) for m in self.members]}
+        # vars, not asdict: asdict deep-copies every member only for it to be replaced here
+        return {**vars(self), "members": [dict(vars(m)) for m in self.members]}
 
 
 @dataclass(frozen=True)

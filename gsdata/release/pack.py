@@ -16,7 +16,7 @@ from gsdata.dataset import now_iso
 from gsdata.errors import GsdataError
 from gsdata.fingerprint import Fingerprinter
 from gsdata.layout import FORMAT_VERSION, Layout
-from gsdata.release.archive import hash_file, tar_bytes, write_volume
+from gsdata.release.archive import VolumeWriter, hash_file, member_bytes, tar_bytes
 from gsdata.release.config import PackConfig, ReleaseConfig
 from gsdata.release.consent import Decision, decide
 from gsdata.release.manifest import ArchiveEntry, FileEntry, Manifest, MemberEntry, read_manifest, sign, write_manifest
@@ -99,11 +99,14 @@ def volumes(files: tuple[Path, ...], limit: int) -> list[list[tuple[Path, int]]]
     """Files cut, in order, into groups whose tar stays below `limit` bytes (a larger file alone)."""
     budget = int(limit * 0.99) - (1 << 16)  # zstd frames can outgrow incompressible input a little
     groups: list[list[tuple[Path, int]]] = [[]]
+    body = 0  # tar bytes of the members of the last group
     for path in files:
         size = path.stat().st_size
-        if groups[-1] and tar_bytes([s for _, s in groups[-1]] + [size]) > budget:
+        if groups[-1] and tar_bytes(body + member_bytes(size)) > budget:
             groups.append([])
+            body = 0
         groups[-1].append((path, size))
+        body += member_bytes(size)
     return groups
 
 
@@ -118,10 +121,11 @@ def _compressed(files: list[tuple[Path, int]], pack: PackConfig) -> bool:
 
 
 class Packer:
-    """Packs or reuses each archive of a release into its staging folder."""
+    """Packs (with `writer`) or reuses each archive of a release into its staging folder."""
 
-    def __init__(self, layout: Layout, config: ReleaseConfig, staging: Path, previous: Manifest | None):
-        self.layout, self.config, self.staging = layout, config, staging
+    def __init__(self, layout: Layout, config: ReleaseConfig, staging: Path, previous: Manifest | None,
+                 writer: VolumeWriter):
+        self.layout, self.config, self.staging, self.writer = layout, config, staging, writer
         self.previous = previous
         self.prev_dir = layout.release_dir(previous.version) if previous else None
         self.prev = {a.path: a for a in previous.archives} if previous else {}
@@ -168,7 +172,7 @@ class Packer:
                 compressed: bool) -> ArchiveEntry:
         dest = self.staging / name
         dest.parent.mkdir(parents=True, exist_ok=True)
-        written = write_volume(dest, files, self.config.pack.zstd_level if compressed else None)
+        written = self.writer.volume(dest, files, self.config.pack.zstd_level if compressed else None)
         members = tuple(MemberEntry(m.path, m.size, m.sha256, *_source(self.prov, m.path)) for m in written.members)
         return ArchiveEntry(name, written.size, written.sha256, "zstd" if compressed else "none", sl.subject,
                             sl.sequence, sl.part, volume, volumes_, None, members)
@@ -214,8 +218,6 @@ def _dropped(layout: Layout, subjects: list[str]) -> list[dict]:
 
 def build_release(layout: Layout, config: ReleaseConfig, version: str, today: dt.date | None = None) -> Released:
     """Write ROOT/release/VERSION (replacing an older build of the same version only once complete)."""
-    from gsdata.release.describe import write_descriptions
-
     check_parts(config.parts, "release parts")
     subjects = layout.subjects()
     if not subjects:
@@ -230,15 +232,44 @@ def build_release(layout: Layout, config: ReleaseConfig, version: str, today: dt
     staging = layout.releases_dir / f".{version}.staging"
     atomic.remove_tree(staging)
     staging.mkdir(parents=True)
-    packer = Packer(layout, config, staging, previous)
+    try:
+        archives, body, signed_by = _stage(layout, config, version, previous, decisions, staging)
+    except BaseException:
+        atomic.remove_tree(staging)  # a failed build leaves nothing half-made beside the published ones
+        raise
+    final = layout.release_dir(version)
+    atomic.publish(staging, final, layout.state_dir / "trash" / f"release-{version}")
+    atomic.remove_tree(layout.state_dir / "trash" / f"release-{version}")
+    return Released(final, tuple(archives), tuple(decisions), tuple(body["removed"]), signed_by)
+
+
+def _stage(layout: Layout, config: ReleaseConfig, version: str, previous: Manifest | None,
+           decisions: list[Decision], staging: Path) -> tuple[list[ArchiveEntry], dict, str | None]:
+    """Pack the archives, describe them and write the (signed) manifest into `staging`."""
+    from gsdata.release.describe import write_descriptions
+
     archives: list[ArchiveEntry] = []
-    for d in decisions:
-        for sl in slices(layout, d):
-            archives += packer.slice(sl)
-            console.say(f"release {version}: {archives[-1].path}"
-                        f"{' (reused from ' + archives[-1].reused_from + ')' if archives[-1].reused_from else ''}")
+    with VolumeWriter() as writer:  # the last volumes' fsyncs overlap the descriptions; all done on leaving
+        packer = Packer(layout, config, staging, previous, writer)
+        for d in decisions:
+            for sl in slices(layout, d):
+                archives += packer.slice(sl)
+                console.say(f"release {version}: {archives[-1].path}"
+                            f"{' (reused from ' + archives[-1].reused_from + ')' if archives[-1].reused_from else ''}")
+        body = _body(layout, config, version, previous, decisions, archives)
+        side = write_descriptions(layout, config, version, body, staging)
+    body["files"] = [FileEntry(p.name, *hash_file(p)).__dict__ for p in side]
+    data = write_manifest(staging / "manifest.json", body)
+    signed_by = sign(data, config.signing_key, staging / "manifest.json.sig") if config.signing_key else None
+    return archives, body, signed_by
+
+
+def _body(layout: Layout, config: ReleaseConfig, version: str, previous: Manifest | None,
+          decisions: list[Decision], archives: list[ArchiveEntry]) -> dict:
+    """The manifest's contents, but for the side files' entries."""
+    released = [d.subject for d in decisions if d.parts]
     removed = _removed(previous, archives, decisions)
-    body = {"name": config.name, "version": version, "created": now_iso(), "gsdata_version": __version__,
+    return {"name": config.name, "version": version, "created": now_iso(), "gsdata_version": __version__,
             "dataset_format_version": FORMAT_VERSION, "previous": previous.version if previous else None,
             "parts": list(config.parts), "subjects": released,
             "licences": {d.subject: d.licence for d in decisions if d.parts and d.licence},
@@ -246,11 +277,3 @@ def build_release(layout: Layout, config: ReleaseConfig, version: str, today: dt
                          for d in decisions if d.excluded],
             "removed": removed, "archives": [a.to_json() for a in archives],
             "dropped_frames": _dropped(layout, released)}
-    side = write_descriptions(layout, config, version, body, staging)
-    body["files"] = [FileEntry(p.name, *hash_file(p)).__dict__ for p in side]
-    data = write_manifest(staging / "manifest.json", body)
-    signed_by = sign(data, config.signing_key, staging / "manifest.json.sig") if config.signing_key else None
-    final = layout.release_dir(version)
-    atomic.publish(staging, final, layout.state_dir / "trash" / f"release-{version}")
-    atomic.remove_tree(layout.state_dir / "trash" / f"release-{version}")
-    return Released(final, tuple(archives), tuple(decisions), tuple(removed), signed_by)

@@ -84,3 +84,22 @@ def test_a_release_of_a_fixed_root_has_the_archives_of_the_first_writer(tmp_path
     assert [(m.path, m.sha256) for m in images.members] == [
         (layout.relative(p), hashlib.sha256(p.read_bytes()).hexdigest())
         for p in sorted(layout.images_root("S1", "SEQ1").rglob("*.jpg"), key=layout.relative)]
+
+
+def test_a_member_ustar_cannot_name_stops_the_build_and_leaves_no_partial_volume(tmp_path: Path) -> None:
+    import pytest
+
+    from gsdata.errors import GsdataError
+    from gsdata.release.manifest import read_manifest
+    from gsdata.release.verify import verify_release
+
+    layout = root(tmp_path)
+    first = release(layout, "v1")
+    bad = layout.image("S1", "SEQ2", "cam0", 0).with_name("x" * 120 + ".jpg")  # no ustar prefix split exists
+    bad.write_bytes(b"frame")
+    with pytest.raises(GsdataError, match=f"{bad}: cannot be archived as 'subjects/S1/.*x{{120}}.jpg'"):
+        release(layout, "v1", pack={"reuse": False})
+    assert verify_release(layout.release_dir("v1")).ok  # the published build is untouched
+    assert [(a.path, a.sha256) for a in first.archives] == [
+        (a.path, a.sha256) for a in read_manifest(layout.release_manifest("v1")).archives]
+    assert sorted(p.name for p in layout.releases_dir.iterdir()) == ["v1"]  # no staging, no partial volume
