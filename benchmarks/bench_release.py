@@ -1,10 +1,13 @@
 """Release throughput and memory.
 
 Throughput: MB/s of packing a root of incompressible frames (stored tars, as JPEG parts are) against GNU
-`tar` writing the same files (sorted, fixed owner and mtime, ustar), and against what the shell needs for
-the same manifest ('shell': `sha256sum` of the files, that `tar`, `sha256sum` of the tar); and of `gsdata release
-verify` (archive and member hashes) against `sha256sum` over the same archives. All in the same run on
-the same (page-cached) files; wall and CPU seconds both (the machine is shared). Goal: ratios >= 0.8.
+`tar` writing the same files (sorted, fixed owner and mtime, ustar) to the same disk; against that `tar`
+followed by an fsync of its output ('tar_fsync': pack fsyncs every archive before publishing); and against
+what the shell needs for the same manifest ('shell': `sha256sum` of the files, that `tar`, `sha256sum` of
+the tar); and of `gsdata release verify` (archive and member hashes) against `sha256sum` over the same
+archives. Like with like: before each timed command the dirty pages are written back (`sync`) and the inputs
+read once, so every contender starts on a warm page cache and an idle disk queue. Two rounds, each timing
+every contender, both reported (the machine is shared); wall and CPU seconds both. Goal: ratios >= 0.8.
 Memory: peak RSS of a process that packs and verifies as the input doubles twice (goal: flat).
 """
 
@@ -73,25 +76,50 @@ def _pack_and_verify(root: Path, version: str) -> dict:
     return {"pack": pack, "verify": verify}
 
 
+def _settle(paths: list[Path]) -> None:
+    """Write back every dirty page and read the inputs once: the next timed command finds the disk idle
+    and its inputs in the page cache."""
+    os.sync()
+    for path in paths:
+        with open(path, "rb", buffering=0) as fh:
+            while fh.read(1 << 20):
+                pass
+
+
 def _throughput(tmp: Path) -> dict:
     import mlcroissant  # noqa: F401  (its import, seconds, is not packing)
+
+    from gsdata import atomic
 
     tmp.mkdir(parents=True, exist_ok=True)
     layout = _root(tmp / "root", SIZES_MB[-1])
     files = sorted(str(p.relative_to(layout.root)) for p in layout.subjects_dir.rglob("*.jpg"))
+    inputs = [layout.root / f for f in files]
     (tmp / "list").write_text("\n".join(files) + "\n")
-    mb = sum((layout.root / f).stat().st_size for f in files) / 1e6
-    tar = _child(["tar", "--sort=name", "--mtime=@0", "--owner=0", "--group=0", "--numeric-owner", "--format=ustar",
-                  "-cf", str(tmp / "baseline.tar"), "-C", str(layout.root), "-T", str(tmp / "list")])
-    ours = _pack_and_verify(layout.root, "v1")
-    archives = sorted(str(p) for p in layout.release_dir("v1").rglob("*.tar"))
-    sha = _child(["sha256sum", *archives])
-    files_sha = _child(["sha256sum", *files], cwd=layout.root)
-    tar_sha = _child(["sha256sum", str(tmp / "baseline.tar")])
-    shell = (tar[0] + files_sha[0] + tar_sha[0], tar[1] + files_sha[1] + tar_sha[1])
-    return {"input_mb": round(mb, 1), "archives": len(archives),
-            "pack": {**_rates(mb, ours["pack"], "tar", tar), **_rates(mb, ours["pack"], "shell", shell)},
-            "verify": _rates(mb, ours["verify"], "sha256sum", sha)}
+    mb = sum(p.stat().st_size for p in inputs) / 1e6
+    runs = []
+    for _ in range(2):
+        (tmp / "baseline.tar").unlink(missing_ok=True)
+        atomic.remove_tree(layout.releases_dir)
+        _settle(inputs)
+        tar = _child(["tar", "--sort=name", "--mtime=@0", "--owner=0", "--group=0", "--numeric-owner", "--format=ustar",
+                      "-cf", str(tmp / "baseline.tar"), "-C", str(layout.root), "-T", str(tmp / "list")])
+        tar_fsync = _child(["sync", str(tmp / "baseline.tar")])  # coreutils sync FILE: fsync of that file
+        _settle(inputs)
+        ours = _pack_and_verify(layout.root, "v1")
+        archives = sorted(layout.release_dir("v1").rglob("*.tar"))
+        _settle(archives)
+        sha = _child(["sha256sum", *map(str, archives)])
+        _settle(inputs)
+        files_sha = _child(["sha256sum", *files], cwd=layout.root)
+        tar_sha = _child(["sha256sum", str(tmp / "baseline.tar")])
+        synced = (tar[0] + tar_fsync[0], tar[1] + tar_fsync[1])
+        shell = (tar[0] + files_sha[0] + tar_sha[0], tar[1] + files_sha[1] + tar_sha[1])
+        pack = ours["pack"]
+        runs.append({"pack": {**_rates(mb, pack, "tar", tar), **_rates(mb, pack, "tar_fsync", synced),
+                              **_rates(mb, pack, "shell", shell)},
+                     "verify": _rates(mb, ours["verify"], "sha256sum", sha)})
+    return {"input_mb": round(mb, 1), "archives": len(archives), "runs": runs}
 
 
 def _rates(mb: float, ours: tuple[float, ...], name: str, base: tuple[float, ...]) -> dict:
