@@ -187,7 +187,7 @@ class VolumeWriter:
 BUFFER = 4 << 20
 """Bytes of tar stream assembled before they are written and hashed."""
 _IN_FLIGHT = 3
-"""Buffers in use at once: one being filled while the others are hashed."""
+"""Buffers in use at once: one being filled while the others are written and hashed."""
 _SYNC_BACKLOG = 2
 """Finished volumes whose fsync may wait at once (each holds a descriptor and dirty pages)."""
 
