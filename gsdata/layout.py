@@ -260,6 +260,10 @@ class Layout:
         stem = "__".join(parts) if parts else "all"
         return self._path("reports", check_id("step", step), f"{stem}{suffix}")
 
+    def eval_report(self, stage: str) -> Path:
+        """What `gsdata eval` found for one stage: metrics, details and tables (not a stage report)."""
+        return self._path("reports", "eval", f"{check_id('stage', stage)}.json")
+
     @property
     def flame_model_dir(self) -> Path:
         """The head model tracking fits (FLAME files + model.json), copied in by the flame-model step."""

@@ -108,3 +108,17 @@ def test_the_walk_sees_deferred_imports_and_circles(tmp_path: Path) -> None:
     fake = {"gsdata.a": [("capture.b", 3)], "capture.b": [("gsdata.a", 1)], "gsdata.c": [("gsdata.a", 2)]}
     assert find_cycle(fake) in (["gsdata.a", "capture.b", "gsdata.a"], ["capture.b", "gsdata.a", "capture.b"])
     assert find_cycle({"gsdata.a": [("gsdata.b", 1)], "gsdata.b": []}) is None
+
+
+TEST_ONLY = ("lpips",)
+"""Reference packages installed for the tests to check our ports against; no repository module imports them."""
+
+
+def test_reference_packages_stay_in_the_tests() -> None:
+    found = []
+    for name, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else []
+            found += [f"{name}:{node.lineno} imports {n}" for n in names if n.split(".")[0] in TEST_ONLY]
+    assert not found, "\n".join(found)

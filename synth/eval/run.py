@@ -1,6 +1,8 @@
 """Run the evaluators of `gsdata eval` and print their metrics.
 
-The JSON printed is ``{stage: {"metrics": {name: number or bool}}}``.
+The JSON printed is ``{stage: {"metrics": {name: number or bool}}}``; each stage evaluated also gets its eval
+report (reports/eval/<stage>.json: metrics, details, tables), and its tables are printed (on stderr with
+--json, so stdout stays one JSON document).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from gsdata.dataset import open_root
 from gsdata.errors import GsdataError
 from gsdata.step import ItemFilter
 from synth.eval import EVALUATORS
+from synth.eval.report import Table, as_evaluation, write_report
 
 
 def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: bool, ablate: bool = False) -> int:
@@ -28,18 +31,28 @@ def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: 
     wanted = list(EVALUATORS) if stage == "all" else [stage]
     results: dict[str, dict[str, dict[str, float | bool]]] = {}
     unable: list[str] = []
+    tables: list[Table] = []
     for name in wanted:
         evaluate = importlib.import_module(EVALUATORS[name]).evaluate
         extra = {"ablate": True} if ablate and "ablate" in inspect.signature(evaluate).parameters else {}
         try:
-            metrics = evaluate(layout, gt, flt, **extra)
+            evaluation = as_evaluation(evaluate(layout, gt, flt, **extra))
         except (OSError, ValueError, KeyError, GsdataError) as exc:
             # A stage that has not run on this root, or truth that lacks what it needs.
             unable.append(f"{name} ({type(exc).__name__}: {exc})")
             continue
-        results[name] = {"metrics": {k: _number(v) for k, v in metrics.items()}}
+        metrics = {k: _number(v) for k, v in evaluation.metrics.items()}
+        results[name] = {"metrics": metrics}
+        if metrics:
+            write_report(layout, name, evaluation, metrics)
+        tables += evaluation.tables
     for line in unable:
         console.say(f"could not evaluate {line}")
+    for table in tables:
+        if as_json:
+            console.say(table.text())
+        else:
+            print(table.text() + "\n")
     if as_json:
         print(json.dumps(results, indent=2, sort_keys=False))
     else:

@@ -245,7 +245,7 @@ def test_eval_rerenders_the_saved_avatar(scene, tmp_path):
     out = layout.training_dir("S1", "avatar")
     metrics, _ = train_and_write(layout.export_dir("S1", "gaussianavatars"), layout.flame_model_dir,
                                  replace(TINY, iterations=10), out, tmp_path / "ckpt")
-    judged = evaluate(layout, tmp_path / "no-gt", ItemFilter())
+    judged = evaluate(layout, tmp_path / "no-gt", ItemFilter()).metrics
     assert judged["psnr_val"] == pytest.approx(metrics["psnr_val"], abs=1e-6)
     assert judged["psnr_test"] == pytest.approx(metrics["psnr_test"], abs=1e-6)
     assert judged["n_gaussians"] == metrics["n_gaussians"]
@@ -307,3 +307,4 @@ def test_perceptual_terms_train(scene, head, tmp_path):
     plain = train_avatar(folder, head, train, replace(config, loss=replace(config.loss, perceptual=False)),
                          tmp_path / "q")
     assert result.curves.loss[-1] > plain.curves.loss[-1]  # the perceptual terms join the total
+

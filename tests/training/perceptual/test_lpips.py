@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import lpips as lpips_ref
 import pytest
 import torch
-from torch import nn
+from lpips_reference import reference_lpips
 from torchvision.models import vgg
 
 from training.perceptual.lpips import LPIPS
@@ -15,42 +13,10 @@ from training.perceptual.vgg import AlexNetFeatures, VGG16Features
 from training.perceptual.weights import WeightFileError
 
 
-def _tv_features_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    """torchvision's constructors without their classifiers, whose random init of ~120M weights takes
-    seconds; lpips reads only `.features`."""
-    from torchvision.models import vgg
-    from torchvision.models.alexnet import AlexNet
-
-    def vgg16(**_):
-        return SimpleNamespace(features=vgg.make_layers(vgg.cfgs["D"]))
-
-    def alex(**_):
-        return SimpleNamespace(features=AlexNet().features)
-
-    monkeypatch.setattr(lpips_ref.pretrained_networks.tv, "vgg16", vgg16)
-    monkeypatch.setattr(lpips_ref.pretrained_networks.tv, "alexnet", alex)
-
-
-def _reference(ours: LPIPS, net: str, monkeypatch: pytest.MonkeyPatch) -> nn.Module:
-    """The lpips package's network, built without any download, holding our converted weights."""
-    _tv_features_only(monkeypatch)
-    ref = lpips_ref.LPIPS(pretrained=False, net=net, pnet_rand=True, use_dropout=False, verbose=False)
-    ref_convs = [m for m in ref.net.modules() if isinstance(m, nn.Conv2d)]
-    our_convs = [m for m in ours.net.features if isinstance(m, nn.Conv2d)]
-    assert len(ref_convs) == len(our_convs)
-    with torch.no_grad():
-        for r, o in zip(ref_convs, our_convs):
-            r.weight.copy_(o.weight)
-            r.bias.copy_(o.bias)
-        for r, o in zip(ref.lins, ours.lins):
-            r.model[-1].weight.copy_(o.weight)
-    return ref.eval()
-
-
 @pytest.mark.parametrize("net", ["vgg", "alex"])
 def test_matches_the_lpips_package(net, photos, monkeypatch):
     ours = LPIPS(net)
-    ref = _reference(ours, net, monkeypatch)
+    ref = reference_lpips(ours, net, monkeypatch)
     g = torch.Generator().manual_seed(0)
     noisy = (photos + 0.1 * torch.randn(photos.shape, generator=g)).clamp(0, 1)
     with torch.no_grad():
