@@ -276,6 +276,12 @@ class Layout:
     def training_dir(self, subject: str, model: str) -> Path:
         return self.root / "training" / check_id("subject", subject) / check_id("model", model)
 
+    def ablation_dir(self, subject: str, model: str, row: str) -> Path:
+        """Scratch training of one ablation row of `gsdata eval --ablate`, beside the model it ablates (which it
+        never touches); it holds no point_cloud.ply, so the viewer keeps showing the real model."""
+        return self._path("training", check_id("subject", subject), f"{check_id('model', model)}-ablation",
+                          check_id("ablation", row))
+
     def training_checkpoints(self, subject: str, model: str) -> Path:
         """Checkpoints of a training run in progress: outside the step's outputs, so a killed run resumes."""
         return self.state_dir / "checkpoints" / check_id("subject", subject) / check_id("model", model)

@@ -18,10 +18,13 @@ from gsdata.dataset import open_root
 from gsdata.errors import GsdataError
 from gsdata.step import ItemFilter
 from synth.eval import EVALUATORS
+from synth.eval.ablation import AblateOptions
 from synth.eval.report import Table, as_evaluation, write_report
 
 
-def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: bool, ablate: bool = False) -> int:
+def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: bool,
+             ablate: AblateOptions | None = None) -> int:
+    """Evaluate ``stage`` (or all); ``ablate``: also retrain and judge the ablations of stages that have them."""
     layout = open_root(root)
     gt = Path(gt)
     if not gt.is_dir():
@@ -34,7 +37,7 @@ def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: 
     tables: list[Table] = []
     for name in wanted:
         evaluate = importlib.import_module(EVALUATORS[name]).evaluate
-        extra = {"ablate": True} if ablate and "ablate" in inspect.signature(evaluate).parameters else {}
+        extra = {"ablate": ablate} if ablate is not None and "ablate" in inspect.signature(evaluate).parameters else {}
         try:
             evaluation = as_evaluation(evaluate(layout, gt, flt, **extra))
         except (OSError, ValueError, KeyError, GsdataError) as exc:

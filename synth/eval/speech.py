@@ -28,6 +28,7 @@ import numpy as np
 
 from gsdata.layout import Layout
 from gsdata.step import ItemFilter
+from synth.eval.ablation import AblateOptions, Ablation
 from synth.eval.speech_ridge import RidgeBaseline, frame_windows
 from synth.truth import TruthLayout
 
@@ -39,9 +40,9 @@ RIDGE_CONTEXT = 5
 """MFCC frames either side of a video frame in the baseline's window."""
 RIDGE_ALPHA = 10.0
 BILABIALS = ("P", "B", "M")
-ABLATIONS = {"no_alignment_mask": {"model": {"alignment_mask": False}},
-             "no_audio_finetune": {"audio": {"train_encoder": False}},
-             "no_wrinkle_features": {"model": {"wrinkle_features": False}}}
+ABLATIONS = (Ablation("no_alignment_mask", "w/o alignment mask", {"model.alignment_mask": False}),
+             Ablation("no_audio_finetune", "w/o audio finetune", {"audio.train_encoder": False}),
+             Ablation("no_wrinkle_features", "w/o wrinkle features", {"model.wrinkle_features": False}))
 """Table 4's ablations (the photometric one needs the avatar) as changes to the trained config."""
 
 
@@ -140,7 +141,8 @@ def _scores(preds: list[np.ndarray], tests: list[TestSequence], subject, suffix:
             "test_sequences": len(tests), "test_frames": int(len(p))}
 
 
-def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: bool = False) -> dict[str, float | bool | None]:
+def evaluate(layout: Layout, gt: Path, flt: ItemFilter,
+             ablate: AblateOptions | None = None) -> dict[str, float | bool | None]:
     from gsdata.records.sequence import read_sequence_meta
     from training.speech.artifact import load_trained
     from training.speech.audio import load_waveform
@@ -181,25 +183,23 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: bool = False) ->
                                trained.subject, "_ridge"))
         metrics["lve_vs_ridge"] = metrics["lve_mm"] / metrics["lve_ridge_mm"]
         metrics.update({"lse_d": None, "lse_c": None, "wav2vec2_pretrained": trained.model.audio.source.pretrained})
-        if ablate:
+        if ablate is not None:
             metrics.update(_ablations(train_seqs, tests, trained))
         break
     return metrics
 
 
 def _ablations(train_seqs, tests, trained) -> dict[str, float]:
-    from gsdata.config import override
     from training.speech.artifact import TrainedSpeech
     from training.speech.train import train
 
     out = {}
-    for name, change in ABLATIONS.items():
-        config = override(trained.config, {f"{g}.{k}": v for g, kv in change.items() for k, v in kv.items()},
-                          f"ablation {name}")
+    for ablation in ABLATIONS:
+        config = ablation.apply(trained.config)
         with tempfile.TemporaryDirectory() as tmp:
             model, stats, _ = train(train_seqs, trained.subject, trained.fps, config, Path(tmp) / "ck.pt",
-                                    label=f"ablation {name}")
+                                    label=f"ablation {ablation.name}")
         variant = TrainedSpeech(model, stats, trained.subject, trained.fps, config)
         out.update(_scores([variant.vertices(t.waveform, len(t.gt)) for t in tests], tests, trained.subject,
-                           f"_{name}"))
+                           f"_{ablation.name}"))
     return out

@@ -1,5 +1,5 @@
-"""`gsdata eval --stage avatar`: LPIPS against the `lpips` package and PSNR inside the rig's wrinkle regions, on
-the avatar tests' tiny scene (tests/avatar_scene.py)."""
+"""`gsdata eval --stage avatar`: LPIPS against the `lpips` package, PSNR inside the rig's wrinkle regions, and
+the Table 2 ablation (`--ablate`), on the avatar tests' tiny scene (tests/avatar_scene.py)."""
 
 from __future__ import annotations
 
@@ -148,3 +148,51 @@ def test_evaluator_reports_wrinkle_psnr_and_says_when_it_cannot(trained, tmp_pat
     blind = avatar_eval.evaluate(layout, tmp_path / "gt", ItemFilter())
     assert math.isnan(blind.metrics["wrinkle_psnr_val"]) and math.isfinite(blind.metrics["psnr_val"])
     assert "wrinkles.npz: missing" in blind.details["wrinkle_regions"]["why"]
+
+
+def test_every_ablation_row_is_a_change_of_the_config():
+    from synth.eval.speech import ABLATIONS as SPEECH
+    from training.config import AvatarConfig, LossConfig
+    from training.speech.config import SpeechConfig
+
+    on = replace(AvatarConfig(), loss=LossConfig(perceptual=True))
+    for ablation in avatar_eval.ABLATIONS:
+        assert ablation.apply(on) != on, ablation.name
+    ga = next(a for a in avatar_eval.ABLATIONS if a.name == "gaussianavatars").apply(on)
+    assert (ga.colour.mode, ga.densify.volume_pruning, ga.loss.perceptual, ga.teeth_subdivision) == \
+        ("sh", False, False, False)
+    no_wrinkle = next(a for a in avatar_eval.ABLATIONS if a.name == "no_wrinkle")
+    assert avatar_eval._trains_alike(no_wrinkle.apply(AvatarConfig()), AvatarConfig())  # perceptual off: unused
+    assert not avatar_eval._trains_alike(no_wrinkle.apply(on), on)
+    for ablation in SPEECH:
+        assert ablation.apply(SpeechConfig()) != SpeechConfig(), ablation.name
+
+
+def test_ablate_trains_every_row_beside_the_avatar_and_prints_one_table(trained, capsys):
+    from gsdata.cli import main
+
+    layout, gt, _ = trained
+    real = layout.training_dir("S1", "avatar")
+    before = {p.name: p.read_bytes() for p in real.iterdir() if p.is_file()}
+    rc = main(["eval", "--root", str(layout.root), "--gt", str(gt), "--stage", "avatar", "--json", "--ablate",
+               "--ablate-iterations", "2"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    metrics = json.loads(out)["avatar"]["metrics"]
+    assert metrics["ablation_iterations"] == 2 and isinstance(metrics["wrinkle_psnr_gain_db"], float)
+    report = json.loads(layout.eval_report("avatar").read_text())
+    rows = report["details"]["ablation"]["rows"]
+    assert metrics["wrinkle_psnr_gain_db"] == pytest.approx(
+        rows["full"]["metrics"]["wrinkle_psnr_val"] - metrics["wrinkle_psnr_val_no_colour_mlp"], abs=1e-9)
+    (table,) = report["tables"]
+    assert [row[0] for row in table["rows"]] == [a.label for a in (*avatar_eval.ABLATIONS, avatar_eval.FULL)]
+    assert table["text"] in err
+    # perceptual losses are off in the tiny config: those rows are the full recipe, not trained again
+    assert rows["no_perceptual"]["source"].startswith("= full") and rows["no_wrinkle"]["source"].startswith("= full")
+    for name in ("full", "gaussianavatars", "no_mouth_subdivision", "no_colour_mlp"):
+        assert rows[name]["source"].startswith("retrained"), name
+        assert AvatarModel.load(layout.ablation_dir("S1", "avatar", name) / "avatar.pt").mode == \
+            ("sh" if name in ("gaussianavatars", "no_colour_mlp") else "mlp")
+    assert {p.name: p.read_bytes() for p in real.iterdir() if p.is_file()} == before
+    assert main(["eval", "--root", str(layout.root), "--gt", str(gt), "--ablate-iterations", "2"]) == 2
+    assert "needs --ablate" in capsys.readouterr().err

@@ -308,3 +308,11 @@ def test_perceptual_terms_train(scene, head, tmp_path):
                          tmp_path / "q")
     assert result.curves.loss[-1] > plain.curves.loss[-1]  # the perceptual terms join the total
 
+
+def test_a_perceptual_term_weighted_zero_is_not_computed():
+    from training.avatar.perceptual_terms import PerceptualTerms
+
+    terms = PerceptualTerms.build(replace(TINY.loss, perceptual=True, global_backbone="vgg", lambda_wrinkle=0.0))
+    image = torch.rand(40, 48, 3, generator=torch.Generator().manual_seed(0))
+    out = terms(image, image.flip(0), torch.ones(40, 48), torch.Generator().manual_seed(1))
+    assert set(out) == {"global", "patch"} and all(float(v) > 0 for v in out.values())

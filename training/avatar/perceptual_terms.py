@@ -54,16 +54,22 @@ class PerceptualTerms:
 
     def __call__(self, rendered: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                  generator: torch.Generator) -> dict[str, torch.Tensor]:
-        """Weighted terms for (H,W,3) images in 0..1 and their (H,W) matte."""
+        """Weighted terms for (H,W,3) images in 0..1 and their (H,W) matte; a term weighted 0 is not computed
+        (the ablation rows switch a term off by its lambda)."""
         from training.perceptual.losses import global_loss, patch_loss, wrinkle_loss
 
         c = self.config
         pred, gt = rendered.clamp(0, 1).permute(2, 0, 1)[None], target.permute(2, 0, 1)[None]
-        # VGG16's relu5_3 is at stride 16: the shrunk image keeps at least MIN_GLOBAL pixels a side
-        size = tuple(min(n, max(MIN_GLOBAL, n // c.global_downscale)) for n in pred.shape[2:])
-        small = [F.interpolate(x, size=size, mode="area") for x in (pred, gt)]
-        edge = min(max(MIN_PATCH, round(c.patch_fraction * pred.shape[3])), pred.shape[2], pred.shape[3])
-        return {"global": c.lambda_global * global_loss(self.global_net, *small),
-                "patch": c.lambda_patch * patch_loss(pred, gt, mask[None], c.patches, edge, generator,
-                                                     features=self.patch_net),
-                "wrinkle": c.lambda_wrinkle * wrinkle_loss(pred, gt, self.wrinkle_net)}
+        terms = {}
+        if c.lambda_global > 0:
+            # VGG16's relu5_3 is at stride 16: the shrunk image keeps at least MIN_GLOBAL pixels a side
+            size = tuple(min(n, max(MIN_GLOBAL, n // c.global_downscale)) for n in pred.shape[2:])
+            small = [F.interpolate(x, size=size, mode="area") for x in (pred, gt)]
+            terms["global"] = c.lambda_global * global_loss(self.global_net, *small)
+        if c.lambda_patch > 0:
+            edge = min(max(MIN_PATCH, round(c.patch_fraction * pred.shape[3])), pred.shape[2], pred.shape[3])
+            terms["patch"] = c.lambda_patch * patch_loss(pred, gt, mask[None], c.patches, edge, generator,
+                                                         features=self.patch_net)
+        if c.lambda_wrinkle > 0:
+            terms["wrinkle"] = c.lambda_wrinkle * wrinkle_loss(pred, gt, self.wrinkle_net)
+        return terms
