@@ -89,8 +89,23 @@ def test_lpips_of_the_evaluator_is_the_lpips_packages_on_the_same_images(trained
         assert judged.metrics[f"{prefix}_val"] == pytest.approx(float(np.mean(theirs)), abs=1e-5)
         assert 0.0 < judged.metrics[f"{prefix}_val"] < 1.0 and 0.0 < judged.metrics[f"{prefix}_test"] < 1.0
         assert judged.details["lpips"][net]["weights"].endswith(("vgg16.ckpt", "alexnet.ckpt"))
+    assert judged.metrics["lpips_views_val"] == len(held_out)
     assert judged.metrics["psnr_val"] == pytest.approx(metrics["psnr_val"], abs=1e-6)
     assert judged.metrics["n_gaussians"] == metrics["n_gaussians"]
+
+
+def test_lpips_on_a_spread_of_the_views(trained):
+    from training.avatar.evaluate import spread
+    from training.perceptual.lpips import LPIPS
+
+    assert spread(10, 3) == {0, 4, 9} and spread(3, 16) == {0, 1, 2} and spread(5, None) == set(range(5))
+    layout, _, _ = trained
+    model, folder, _, frames = _pieces(layout)
+    views = folder.views("train")
+    scores = score_views(model, frames, views, "auto", None, {"alex": LPIPS("alex")}, lpips_views=2)
+    assert [bool(s.lpips) for s in scores.views] == [i in (0, len(views) - 1) for i in range(len(views))]
+    assert scores.lpips_views == 2 and scores.lpips("alex") == pytest.approx(
+        (scores.views[0].lpips["alex"] + scores.views[-1].lpips["alex"]) / 2)
 
 
 def test_wrinkle_mask_is_the_region_texels_seen_through_the_mesh():
