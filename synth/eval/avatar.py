@@ -37,8 +37,8 @@ from training.config import LossConfig
 LPIPS_NETS = {"vgg": "lpips", "alex": "lpips_alex"}
 """LPIPS network -> metric prefix (VGG16 is the paper's LPIPS)."""
 LPIPS_VIEWS = 16
-"""LPIPS is scored on at most this many views per split, evenly spaced (VGG16 LPIPS: about 3 CPU-s per 320x220
-view on the loaded 2-core machine, against the CI rig's ~230 held-out views); the other metrics use every view."""
+"""LPIPS is scored on at most this many views per split, evenly spaced (VGG16 LPIPS is the costly metric on CPU;
+docs/tuning.md); the other metrics use every view."""
 FULL = Ablation("full", "Ours (full)")
 ABLATIONS = (
     Ablation("gaussianavatars", "GaussianAvatars (opacity pruning, SH)",
