@@ -260,6 +260,10 @@ class Layout:
         stem = "__".join(parts) if parts else "all"
         return self._path("reports", check_id("step", step), f"{stem}{suffix}")
 
+    def eval_report(self, stage: str) -> Path:
+        """What `gsdata eval` found for one stage: metrics, details and tables (not a stage report)."""
+        return self._path("reports", "eval", f"{check_id('stage', stage)}.json")
+
     @property
     def flame_model_dir(self) -> Path:
         """The head model tracking fits (FLAME files + model.json), copied in by the flame-model step."""
@@ -271,6 +275,12 @@ class Layout:
 
     def training_dir(self, subject: str, model: str) -> Path:
         return self.root / "training" / check_id("subject", subject) / check_id("model", model)
+
+    def ablation_dir(self, subject: str, model: str, row: str) -> Path:
+        """Scratch training of one ablation row of `gsdata eval --ablate`, beside the model it ablates (which it
+        never touches); it holds no point_cloud.ply, so the viewer keeps showing the real model."""
+        return self._path("training", check_id("subject", subject), f"{check_id('model', model)}-ablation",
+                          check_id("ablation", row))
 
     def training_checkpoints(self, subject: str, model: str) -> Path:
         """Checkpoints of a training run in progress: outside the step's outputs, so a killed run resumes."""
