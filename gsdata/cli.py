@@ -63,6 +63,10 @@ def _verbosity(g: Any) -> None:
     g.add_argument("-q", "--quiet", action="store_true", help="only warnings, errors and the summary")
 
 
+SET_EXAMPLE = "track.sequence.frame_steps=20"
+"""The --set example `gsdata run --help` prints (a test runs it: it must name a real field)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gsdata", description="From a multi-camera audio-visual head-capture rig to a released dataset "
@@ -98,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
                        parents=[common])
     p.add_argument("target", nargs="?", default="all", help="'all', a stage or a step name (default: all)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="STEP.KEY=VALUE",
-                   help="override one param of one step, e.g. --set track.steps=200")
+                   help=f"override one param of one step (or, named by its stage, of every step of the stage "
+                   f"that has it), e.g. --set {SET_EXAMPLE}")
     p.add_argument("--json", action="store_true", help="with --dry-run, print the plan as JSON")
     p.set_defaults(handler=_run)
 

@@ -84,6 +84,23 @@ def test_bad_set_and_bad_jobs_are_config_errors(toy_root):
     assert rc == 2 and "--jobs must be at least 1" in err
 
 
+def test_the_set_example_of_run_help_names_a_real_field(tmp_path, monkeypatch):
+    """`gsdata run --help` shows a --set example; it must plan (a field that does not exist is refused, as
+    the example once was)."""
+    from gsdata.cli import SET_EXAMPLE
+    from gsdata.dataset import init_root
+
+    monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
+    root = init_root(tmp_path / "root").root
+    rc, out, err = run_cli("run", "--help")
+    assert rc == 0 and SET_EXAMPLE in " ".join(out.split()), out
+    step = SET_EXAMPLE.split(".")[0]
+    rc, out, err = run_cli("run", step, "--root", str(root), "--dry-run", "--set", SET_EXAMPLE)
+    assert rc == 0, err
+    rc, out, err = run_cli("run", step, "--root", str(root), "--dry-run", "--set", f"{step}.steps=200")
+    assert rc == 2 and "steps" in err, err
+
+
 def test_set_with_a_stage_name_reaches_every_step_of_the_stage(tmp_path, capsys):
     from gsdata.cli import main
     from gsdata.dataset import init_root
