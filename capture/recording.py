@@ -7,6 +7,7 @@ synthetic rig (docs/recording-format.md describes it for people).
       takes/<take>/audio.wav         sequence takes: channel roles as rig.json says
       takes/<take>/<serial>/frames.csv
       takes/<take>/<serial>/<counter:08d>.dng | .raw | .png | .jpg
+      takes/<take>/tracking.npz      optional: the take's FLAME tracking, supplied (the synthetic speech rig)
 """
 
 from __future__ import annotations
@@ -53,6 +54,10 @@ class RecordingLayout:
 
     def camera_dir(self, take: str, serial: str) -> Path:
         return self.take_dir(take) / serial
+
+    def tracking(self, take: str) -> Path:
+        """A sequence take's supplied FLAME tracking (NeRSemble tracking.npz; the synthetic speech rig's)."""
+        return self.take_dir(take) / "tracking.npz"
 
     def frames_csv(self, take: str, serial: str) -> Path:
         return self.camera_dir(take, serial) / "frames.csv"

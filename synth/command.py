@@ -18,10 +18,12 @@ def _command(args: argparse.Namespace, config: SynthRigConfig) -> int:
     from synth.generate import synth_rig
 
     summary = synth_rig(args.out, config, jobs=args.jobs, force=args.force)
+    speech_rig = (f"; speech rig: one frontal {config.tracked_width}x{config.tracked_height} camera, each take's "
+                  f"performance supplied as its tracking (synthetic-ground-truth)") if config.tracked else ""
     console.summary(
         f"gsdata synth-rig: {summary.cameras} cameras, {summary.takes} takes, {summary.frames} frames, "
         f"{summary.files} files in {summary.seconds:.1f} s -> {summary.out / 'recording'} "
-        f"(ground truth in {summary.out / 'ground_truth'}; synthetic FLAME-format head, not FLAME)")
+        f"(ground truth in {summary.out / 'ground_truth'}; synthetic FLAME-format head, not FLAME{speech_rig})")
     return 0
 
 

@@ -44,3 +44,12 @@ class SynthRigConfig:
     """Silent frames before and after each sentence."""
     voice: str = "en-us"
     """espeak-ng voice the subjects speak with."""
+    tracked: bool = False
+    """The speech rig: film only what the speech model reads (sequence takes, one frontal camera at
+    tracked_width x tracked_height; --cameras, --width and --height are not used) and supply each take's
+    performance with the recording as its tracking, marked source synthetic-ground-truth, so that `gsdata run
+    all` trains the speech model without calibrating, matting or tracking (such a root is never released)."""
+    tracked_width: int = 160
+    """Image width of the speech rig's camera, pixels (>= 64; the wrinkle features read these frames)."""
+    tracked_height: int = 110
+    """Image height of the speech rig's camera, pixels (>= 64)."""

@@ -32,6 +32,7 @@ from synth.head import build_head, write_head
 from synth.motion import animate
 from synth.preview import write_previews
 from synth.render import CameraJob, CameraTakeResult, film
+from synth.speech_rig import SOURCE, write_performance
 from synth.takes import HEALTHY_OFFSET_S, SessionPlan, TakePlan, plan_session, resolve_frames
 from synth.truth import TruthLayout
 from tracking.flame import FlameLayer, save_flame_dir
@@ -82,7 +83,8 @@ def synth_rig(out: Path, config: SynthRigConfig, jobs: int = 1, force: bool = Fa
                 raise GsdataError(f"{folder} exists and is not empty; pass --force to replace it")
             shutil.rmtree(folder)
     _check(config)
-    cameras = rig_cameras(config.cameras, config.width, config.height, seed=config.seed)
+    cameras = (rig_cameras(1, config.tracked_width, config.tracked_height, seed=config.seed) if config.tracked
+               else rig_cameras(config.cameras, config.width, config.height, seed=config.seed))
     serials = [c.serial for c in cameras]
     plan = plan_session(config, serials)
     recording = [c for c in cameras if c.serial != plan.missing_camera]
@@ -144,7 +146,9 @@ def synth_rig(out: Path, config: SynthRigConfig, jobs: int = 1, force: bool = Fa
     flame_dir = write_model_folder(head, out / FLAME_FOLDER)
     _write_truth(truth, plan, cameras, responses, truths, results, shapes, config)
     _write_board_truth(truth, boards[0] if boards else None, spec)
-    _write_recording(rec, plan, cameras, config, truths)
+    supplied = {name: write_performance(rec, name, shapes[t["take"].subject], t["perf"]) for name, t in truths.items()
+                } if config.tracked else {}
+    _write_recording(rec, plan, cameras, config, truths, supplied)
     files = sum(1 for p in rec.root.rglob("*") if p.is_file())
     frames = sum(len(r.stamps) for r in results)
 
@@ -176,14 +180,16 @@ def write_model_folder(head, folder: Path) -> Path:
 
 def _check(config: SynthRigConfig) -> None:
     problems = []
-    if config.cameras < 1:
+    if config.cameras < 1 and not config.tracked:
         problems.append(f"--cameras must be at least 1, got {config.cameras}")
     if config.sentences < 1:
         problems.append(f"--sentences must be at least 1, got {config.sentences}")
     if config.subjects < 1:
         problems.append(f"--subjects must be at least 1, got {config.subjects}")
-    if config.width < 64 or config.height < 64:
-        problems.append(f"--width/--height must be at least 64, got {config.width}x{config.height}")
+    size = ("--tracked-width/--tracked-height", config.tracked_width, config.tracked_height) if config.tracked else (
+        "--width/--height", config.width, config.height)
+    if size[1] < 64 or size[2] < 64:
+        problems.append(f"{size[0]} must be at least 64, got {size[1]}x{size[2]}")
     if config.fps <= 0:
         problems.append(f"--fps must be positive, got {config.fps}")
     if problems:
@@ -357,7 +363,10 @@ def _write_board_truth(truth: TruthLayout, capture, spec) -> None:
     )
 
 
-def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: SynthRigConfig, takes: dict) -> None:
+def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: SynthRigConfig, takes: dict,
+                     supplied: dict[str, str]) -> None:
+    """The recording's rig.json and manifest.json; `supplied`: take -> its performance file, listed as the take's
+    tracking (the speech rig)."""
     for name, t in takes.items():
         write_wav(rec.audio(name), t["audio"], SAMPLE_RATE)
     rig = Rig(name=f"gsdata synthetic rig ({len(cameras)} cameras)", fps=config.fps, exposure_ms=config.exposure_ms,
@@ -378,6 +387,8 @@ def _write_recording(rec: RecordingLayout, plan: SessionPlan, cameras, config: S
         entry = {"take": take.take, "kind": take.kind, "subject": take.subject, "started": CREATED, "cameras": cams,
                  "prompt_id": take.prompt.id if take.prompt else None,
                  "audio": str(rec.audio(take.take).relative_to(rec.root)) if take.kind == "sequence" else None}
+        if take.take in supplied:
+            entry["tracking"] = {"path": supplied[take.take], "source": SOURCE}
         entries.append(entry)
     files = sorted(p for p in rec.root.rglob("*") if p.is_file())
     schema.write(rec.manifest, "recording-manifest", {

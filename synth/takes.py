@@ -81,7 +81,7 @@ def plan_session(config: SynthRigConfig, serials: list[str]) -> SessionPlan:
     recording = [s for s in serials if s != missing]
     takes: list[TakePlan] = []
     for subject in subjects:
-        for kind in ("charuco", "background", "colorchart"):
+        for kind in () if config.tracked else ("charuco", "background", "colorchart"):
             takes.append(TakePlan(f"{subject}_{kind}", subject, kind, len(takes)))  # type: ignore[arg-type]
         prompts = choose_prompts(config.sentences, rng)
         others = [p for p in load_prompts() if p.category in ("SX", "SI") and p not in prompts]

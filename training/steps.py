@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import shutil
+from collections.abc import Iterable
 from pathlib import Path
 
+from capture.ingest.source import fitted_only
 from gsdata.errors import GsdataError
 from gsdata.layout import Layout
 from gsdata.registry import Stage
@@ -28,6 +30,9 @@ class Avatar(Step):
     after = ("track-export",)
 
     reads = ("avatar",)
+
+    def items(self, layout: Layout, params: TrainConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
 
     def inputs(self, layout: Layout, item: Item, params: TrainConfig) -> list[Path]:
         return [layout.export_dir(item.subject, "gaussianavatars"), layout.flame_model_dir]

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 from capture.calibration.config import CalibrationConfig
 from capture.calibration.errors import CalibrationError
+from capture.ingest.source import tracking_supplied
 from gsdata.layout import Layout
 from gsdata.media.image import write_png
 from gsdata.registry import Stage
@@ -99,8 +100,9 @@ class Calibrate(Step):
     after = ("ingest-captures",)
 
     def items(self, layout: Layout, params: CalibrationConfig) -> Iterator[Item]:
+        # a subject whose tracking came with its recording (the speech rig) films no board and needs no cameras
         for subject in layout.subjects():
-            if layout.rig_file(subject).exists():
+            if layout.rig_file(subject).exists() and not tracking_supplied(layout, subject):
                 yield Item(subject=subject)
 
     def inputs(self, layout: Layout, item: Item, params: CalibrationConfig) -> list[Path]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import hashlib
 from collections import Counter
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,17 @@ from gsdata import schema
 from gsdata.errors import GsdataError
 from gsdata.layout import Layout, check_id
 from gsdata.rig import Rig
+from gsdata.step import Item
+
+
+@dataclass(frozen=True)
+class SuppliedTracking:
+    """A sequence take's FLAME tracking that came with the recording (the synthetic speech rig's performance)."""
+
+    path: str
+    """NeRSemble tracking.npz, relative to the recording."""
+    source: str
+    """What it is: 'synthetic-ground-truth' (the tracking manifest's source)."""
 
 
 @dataclass(frozen=True)
@@ -30,6 +42,8 @@ class SourceTake:
     prompt_id: str | None
     cameras: tuple[str, ...]
     """Serials that delivered frames in this take."""
+    tracking: SuppliedTracking | None = None
+    """The take's tracking when the recording supplies it (then no step fits it)."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +62,11 @@ class IngestSource:
     def takes_of(self, kind: str) -> list[SourceTake]:
         return [t for t in self.takes if t.kind == kind]
 
+    @property
+    def tracking_supplied(self) -> bool:
+        """The recording supplies the tracking of the subject's sequences (all of them: ingest refuses a mix)."""
+        return any(t.tracking is not None for t in self.takes)
+
     def sequence_take(self, sequence: str) -> SourceTake:
         for t in self.takes:
             if t.sequence == sequence:
@@ -56,15 +75,22 @@ class IngestSource:
 
     def to_json(self) -> dict:
         return {"subject": self.subject, "recording": str(self.recording), "rig_sha256": self.rig_sha256,
-                "takes": [{"take": t.take, "kind": t.kind, "sequence": t.sequence, "prompt_id": t.prompt_id,
-                           "cameras": list(t.cameras)} for t in self.takes],
-                "missing_cameras": list(self.missing_cameras)}
+                "takes": [_take_json(t) for t in self.takes], "missing_cameras": list(self.missing_cameras)}
 
     @classmethod
     def from_json(cls, doc: dict) -> IngestSource:
         return cls(doc["subject"], Path(doc["recording"]), doc["rig_sha256"],
-                   tuple(SourceTake(t["take"], t["kind"], t["sequence"], t.get("prompt_id"), tuple(t["cameras"]))
+                   tuple(SourceTake(t["take"], t["kind"], t["sequence"], t.get("prompt_id"), tuple(t["cameras"]),
+                                    SuppliedTracking(**t["tracking"]) if "tracking" in t else None)
                          for t in doc["takes"]), tuple(doc["missing_cameras"]))
+
+
+def _take_json(t: SourceTake) -> dict:
+    doc = {"take": t.take, "kind": t.kind, "sequence": t.sequence, "prompt_id": t.prompt_id,
+           "cameras": list(t.cameras)}
+    if t.tracking is not None:
+        doc["tracking"] = {"path": t.tracking.path, "source": t.tracking.source}
+    return doc
 
 
 def read_source(path: Path) -> IngestSource:
@@ -103,7 +129,9 @@ def sources_from_recording(recording: Path) -> tuple[Rig, dict[str, IngestSource
                 pid = t.get("prompt_id")
                 sequence = pid if pid and counts[pid] == 1 else t["take"]
             present = tuple(s for s in rig.serials if s in t["cameras"] and t["cameras"][s]["frames"] > 0)
-            entries.append(SourceTake(t["take"], t["kind"], sequence, t.get("prompt_id"), present))
+            entries.append(SourceTake(t["take"], t["kind"], sequence, t.get("prompt_id"), present,
+                                      _supplied_tracking(rec, t)))
+        _refuse_mixed_tracking(rec.manifest, subject, entries)
         _refuse_repeats(rec.manifest, f"subject {subject}: sequence", [e.sequence for e in entries if e.sequence],
                         hint="a take named like another take's prompt_id")
         seen = {s for e in entries for s in e.cameras}
@@ -146,6 +174,43 @@ def _check_audio(rec: RecordingLayout, rig: Rig, take: str) -> None:
                               f"role on channel {channel.index} (0-based)")
     if rate != rig.sample_rate:
         raise GsdataError(f"{path}: sampled at {rate} Hz; {rec.rig_file} says the rig records at {rig.sample_rate} Hz")
+
+
+def _supplied_tracking(rec: RecordingLayout, take: dict) -> SuppliedTracking | None:
+    """A take's supplied tracking: a sequence take's file inside the recording."""
+    doc = take.get("tracking")
+    if doc is None:
+        return None
+    where = f"{rec.manifest}: take {take['take']}: tracking"
+    if take["kind"] != "sequence":
+        raise GsdataError(f"{where}: only a sequence take has tracking, this one is a {take['kind']} take")
+    path = (rec.root / doc["path"]).resolve()
+    if rec.root.resolve() not in path.parents or not path.is_file():
+        raise GsdataError(f"{where}: {doc['path']!r} is not a file inside the recording")
+    return SuppliedTracking(doc["path"], doc["source"])
+
+
+def _refuse_mixed_tracking(manifest: Path, subject: str, takes: list[SourceTake]) -> None:
+    """A subject's sequences are all tracked by the pipeline or all supplied: the fitting steps run per subject."""
+    sequences = [t for t in takes if t.kind == "sequence"]
+    bare = [t.take for t in sequences if t.tracking is None]
+    if bare and len(bare) < len(sequences):
+        raise GsdataError(f"{manifest}: subject {subject}: takes {', '.join(bare)} have no tracking while its other "
+                          f"sequence takes supply theirs; a subject's tracking is supplied for every take or for none")
+
+
+def tracking_supplied(layout: Layout, subject: str) -> bool:
+    """Whether the subject's recording supplied its tracking (the synthetic speech rig): then calibration, mattes,
+    landmarks, fitting, the export and the avatar are not planned for it, and `track-supplied` writes its
+    tracking outputs."""
+    return layout.ingest_source(subject).exists() and source_of(layout, subject).tracking_supplied
+
+
+def fitted_only(layout: Layout, items: Iterable[Item]) -> Iterator[Item]:
+    """The items of subjects whose tracking the pipeline fits (a step that only serves fitting keeps these)."""
+    for item in items:
+        if not tracking_supplied(layout, item.subject):
+            yield item
 
 
 def _check_prompt_id(manifest: Path, take: dict) -> None:

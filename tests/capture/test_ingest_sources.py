@@ -108,3 +108,46 @@ def test_audio_that_disagrees_with_rig_json_is_refused_before_a_good_root_change
     with pytest.raises(GsdataError, match=expected):
         _prepare(argparse.Namespace(root=root, recording=recording, subject=None), IngestConfig())
     assert {p: p.read_bytes() for p in before} == before
+
+
+def _tracked(name: str, prompt_id: str, recording: Path | None = None, path: str | None = None) -> dict:
+    take = {**_take(name, prompt_id), "tracking": {"path": path or f"takes/{name}/tracking.npz",
+                                                    "source": "synthetic-ground-truth"}}
+    if recording is not None:
+        (recording / take["tracking"]["path"]).parent.mkdir(parents=True, exist_ok=True)
+        (recording / take["tracking"]["path"]).write_bytes(b"npz")
+    return take
+
+
+def test_supplied_tracking_reaches_source_json_and_keeps_the_fitting_steps_off_the_subject(tmp_path) -> None:
+    from capture.ingest.source import fitted_only, read_source, tracking_supplied
+    from gsdata.step import Item
+
+    recording = tmp_path / "rec"
+    takes = [_tracked("S1_a", "SA1", recording), _tracked("S1_b", "SA2", recording)]
+    _, sources = sources_from_recording(_recording(recording, takes))
+    assert [t.tracking.path for t in sources["S1"].takes] == ["takes/S1_a/tracking.npz", "takes/S1_b/tracking.npz"]
+    layout = Layout(tmp_path / "data")
+    _prepare(argparse.Namespace(root=layout.root, recording=recording, subject=None), IngestConfig())(layout)
+    assert read_source(layout.ingest_source("S1")).takes[1].tracking.source == "synthetic-ground-truth"
+    fitted = _recording(tmp_path / "rec2", [_take("S2_a", "SA1") | {"subject": "S2"}])
+    _prepare(argparse.Namespace(root=layout.root, recording=fitted, subject=None), IngestConfig())(layout)
+    assert tracking_supplied(layout, "S1") and not tracking_supplied(layout, "S2")
+    assert not tracking_supplied(layout, "S3")  # no source.json: a root made without ingest keeps its fitting
+    items = [Item("S1", "SA1"), Item("S2", "SA1"), Item("S3", "Q")]
+    assert list(fitted_only(layout, items)) == items[1:]
+
+
+def test_a_subject_with_supplied_tracking_for_some_takes_only_is_refused(tmp_path) -> None:
+    recording = tmp_path / "rec"
+    takes = [_tracked("S1_a", "SA1", recording), _take("S1_b", "SA2")]
+    with pytest.raises(GsdataError, match=r"manifest\.json: subject S1: takes S1_b have no tracking .* for none"):
+        sources_from_recording(_recording(recording, takes))
+
+
+@pytest.mark.parametrize("path", ["../outside.npz", "takes/S1_a/absent.npz"])
+def test_supplied_tracking_outside_the_recording_or_absent_is_refused(tmp_path, path) -> None:
+    (tmp_path / "outside.npz").write_bytes(b"npz")
+    recording = tmp_path / "rec"
+    with pytest.raises(GsdataError, match=r"manifest\.json: take S1_a: tracking: .* not a file inside the recording"):
+        sources_from_recording(_recording(recording, [_tracked("S1_a", "SA1", path=path)]))

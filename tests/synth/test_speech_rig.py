@@ -1,13 +1,33 @@
-"""The synthetic rig numbers subjects as the paper does; the speech rig's tracking is its performance."""
+"""The speech rig (`gsdata synth-rig --tracked`): one frontal camera, sequence takes only, each take's performance
+supplied as its tracking; after ingest, `gsdata run all` writes the tracking outputs from it (marked
+synthetic-ground-truth) and trains the speech model without calibrating, matting, landmarking or fitting."""
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+import json
+import os
+from pathlib import Path
 
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from gsdata import schema
+from gsdata.layout import Layout
 from synth.config import SynthRigConfig
-from synth.speech_rig import performance_sequence
 from synth.takes import plan_session
 from synth.truth import TruthLayout
+
+pytestmark = pytest.mark.xdist_group("speech-rig")
+"""One worker builds the rig once and runs these in order (the dry run before the run)."""
+
+SUBJECT = "S4"
+FITTING_STEPS = ("calibrate", "matte", "landmarks", "landmarks-3d", "track-subject", "track-canonical", "track",
+                 "track-export", "avatar")
+"""Steps that only serve fitting: none of them is planned for a subject whose tracking is supplied."""
+TINY_SPEECH = ("--set", "speech.speech.schedule.encoder_iterations=1", "--set",
+               "speech.speech.schedule.vertex_iterations=1", "--set", "speech.speech.audio.train_encoder=false")
 
 
 def test_subjects_are_numbered_from_first_subject():
@@ -15,13 +35,94 @@ def test_subjects_are_numbered_from_first_subject():
     assert plan_session(SynthRigConfig(), ["a"]).subjects == ("S1",)
 
 
-def test_performance_becomes_a_tracked_sequence(tmp_path):
-    truth = TruthLayout(tmp_path)
-    truth.take_dir("S4_SA1").mkdir(parents=True)
-    rng = np.random.default_rng(0)
-    arrays = {k: rng.normal(size=(12, w)).astype(np.float32) for k, w in
-              (("expr", 10), ("rotation", 3), ("neck_pose", 3), ("jaw_pose", 3), ("eyes_pose", 6), ("translation", 3))}
-    np.savez(truth.flame("S4_SA1"), shape=np.ones(20, np.float32), **arrays)
-    seq = performance_sequence(truth, "S4_SA1", 10)
-    assert seq.n_frames == 10 and seq.flame_version == "synthetic"
-    assert np.array_equal(seq.jaw_pose, arrays["jaw_pose"][:10]) and list(seq.frames) == list(range(10))
+def test_the_speech_rig_plans_no_calibration_take():
+    takes = plan_session(SynthRigConfig(tracked=True, sentences=2), ["a"]).takes
+    assert [t.kind for t in takes] == ["sequence", "sequence"]
+
+
+@pytest.fixture(scope="module")
+def speech_rig(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny speech rig: 1 sentence, one 64 x 64 camera, short idles; ingested into OUT/data."""
+    from synth.generate import synth_rig
+
+    out = tmp_path_factory.mktemp("speech_rig")
+    synth_rig(out, SynthRigConfig(tracked=True, sentences=1, tracked_width=64, tracked_height=64, idle_s=0.1,
+                                  first_subject=4, supersample=1))
+    rc, _, err = run_cli("ingest", str(out / "recording"), "--root", str(out / "data"))
+    assert rc == 0, err
+    return out
+
+
+@pytest.fixture(scope="module")
+def flame_env(speech_rig: Path):
+    saved = os.environ.get("GSDATA_FLAME_DIR")
+    os.environ["GSDATA_FLAME_DIR"] = str(speech_rig / "flame")
+    yield
+    if saved is None:
+        os.environ.pop("GSDATA_FLAME_DIR")
+    else:
+        os.environ["GSDATA_FLAME_DIR"] = saved
+
+
+def test_the_recording_holds_one_frontal_camera_and_each_take_its_performance(speech_rig: Path):
+    rig = json.loads((speech_rig / "recording" / "rig.json").read_text())
+    assert [(c["width"], c["height"]) for c in rig["cameras"]] == [(64, 64)]
+    manifest = json.loads((speech_rig / "recording" / "manifest.json").read_text())
+    assert {t["kind"] for t in manifest["takes"]} == {"sequence"}
+    truth = TruthLayout(speech_rig / "ground_truth")
+    for take in manifest["takes"]:
+        assert take["tracking"] == {"path": f"takes/{take['take']}/tracking.npz", "source": "synthetic-ground-truth"}
+        with np.load(speech_rig / "recording" / take["tracking"]["path"]) as supplied, \
+                np.load(truth.flame(take["take"])) as performed:
+            assert np.array_equal(supplied["jaw"], performed["jaw_pose"])
+            assert np.array_equal(supplied["expression"], performed["expr"])
+
+
+def test_run_all_plans_no_fitting_step_on_the_speech_rig(speech_rig: Path, flame_env):
+    rc, out, err = run_cli("run", "all", "--root", str(speech_rig / "data"), "--dry-run", "--json")
+    assert rc == 0, err
+    plan = json.loads(out)
+    assert not any(plan.get(step) for step in FITTING_STEPS), {s: plan.get(s) for s in FITTING_STEPS}
+    assert [p["item"] for p in plan["track-supplied"]] == [f"{SUBJECT}/SA1"]
+    assert [p["item"] for p in plan["speech"]] == [SUBJECT]
+
+
+def test_run_all_writes_the_performance_as_tracking_and_trains_the_speech_model(speech_rig: Path, flame_env):
+    root = speech_rig / "data"
+    rc, _, err = run_cli("run", "all", "--root", str(root), *TINY_SPEECH)
+    assert rc == 0, err
+    layout, truth = Layout(root), TruthLayout(speech_rig / "ground_truth")
+    for q in ("SA1",):
+        manifest = schema.read(layout.tracking_manifest(SUBJECT, q), "tracking-manifest")
+        assert manifest["source"] == "synthetic-ground-truth" and "qa" not in manifest
+        performed = np.load(truth.vertices(f"{SUBJECT}_{q}"))
+        with np.load(layout.tracking_mesh(SUBJECT, q)) as mesh:
+            # posed on the root's head model (teeth added after the head's own vertices)
+            assert np.allclose(mesh["vertices"][:, :performed.shape[1]], performed, atol=1e-6)
+        assert len(list(layout.flame_param_dir(SUBJECT, q).glob("*.npz"))) == manifest["n_frames"] == len(performed)
+    assert (layout.training_dir(SUBJECT, "speech") / "model.pt").is_file()
+    rc, out, err = run_cli("run", "all", "--root", str(root), "--dry-run", "--json", *TINY_SPEECH)
+    assert rc == 0 and not any(json.loads(out).values()), out
+    rc, _, err = run_cli("release", "--root", str(root), "--version", "v1")
+    assert rc != 0 and "synthetic-ground-truth" in err and "never released" in err, err
+
+
+def test_a_supplied_tracking_that_does_not_cover_the_sequence_is_named(speech_rig: Path, tmp_path: Path, flame_env):
+    from tracking.fitting.formats import read_tracking_npz, write_tracking_npz
+    from tracking.fitting.model import read_model
+    from tracking.fitting.supplied import SuppliedTrackingError, read_supplied
+
+    layout = Layout(speech_rig / "data")
+    if not layout.flame_model_dir.is_dir():
+        rc, _, err = run_cli("run", "flame-model", "--root", str(layout.root))
+        assert rc == 0, err
+    model = read_model(layout.flame_model_dir)
+    supplied = speech_rig / "recording" / "takes" / f"{SUBJECT}_SA1" / "tracking.npz"
+    seq = read_tracking_npz(supplied)
+    assert read_supplied(supplied, seq.n_frames, model).n_frames == seq.n_frames
+    with pytest.raises(SuppliedTrackingError, match=r"tracking\.npz: tracks frames .* the sequence has 999 frames"):
+        read_supplied(supplied, 999, model)
+    wide = tmp_path / "wide.npz"
+    write_tracking_npz(wide, dataclasses.replace(seq, shape=np.zeros(model.assets.n_shape + 1)))
+    with pytest.raises(SuppliedTrackingError, match=r"wide\.npz: .* shape coefficients; the root's head model has"):
+        read_supplied(wide, seq.n_frames, model)

@@ -19,10 +19,12 @@ from tracking.fitting.config import TrackConfig
 from tracking.fitting.fit import Fitter, SubjectFit
 from tracking.fitting.formats import read_tracking_npz, write_flame_param, write_tracking_npz
 from tracking.fitting.gaussian_avatars import ExportSequence, export_gaussian_avatars
-from tracking.fitting.model import SYNTHETIC_NOTE, read_model
+from tracking.fitting.model import SYNTHETIC_NOTE, HeadModel, read_model
 from tracking.fitting.objective import FrameRef
 from tracking.fitting.observations import SequenceObservations, load_observations
+from tracking.fitting.params import FlameSequence
 from tracking.fitting.qa import frame_qa, overlay_tile
+from tracking.fitting.supplied import posed_vertices, read_supplied
 from tracking.fitting.views import make_views
 from tracking.landmarks.sheet import TILE_WIDTH, contact_sheet
 
@@ -103,23 +105,10 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
     qa = frame_qa(vertices, landmarks, fitter.faces, refs, subject.albedo, subject.sh)
     flagged = qa.flagged(config)
 
-    write_tracking_npz(ctx.out(layout.tracking_npz(s, q)), seq)
-    # The posed mesh, for viewers and reports that cannot pose FLAME themselves (they sit below tracking/).
-    np.savez_compressed(ctx.out(layout.tracking_mesh(s, q)), vertices=vertices.astype(np.float32),
-                        faces=np.asarray(fitter.faces, np.int32), frames=np.asarray(seq.frames, np.int32))
-    pad = {} if model.synthetic else {"n_shape": 300, "n_expr": 100}
-    files = [layout.relative(layout.tracking_npz(s, q))]
-    for i, frame in enumerate(seq.frames):
-        path = layout.flame_param(s, q, int(frame))
-        write_flame_param(ctx.out(path), seq, i, n_vertices=model.assets.n_vertices, **pad)
-        files.append(layout.relative(path))
     summary = qa.summary()
-    manifest = {"subject": s, "sequence": q, "flame_version": model.version, "n_frames": seq.n_frames,
-                "n_shape": int(seq.shape.shape[0]), "n_expr": seq.n_expr, "teeth": "teeth" in model.assets.masks,
-                "files": files,
-                "qa": {"flagged_frames": [int(seq.frames[i]) for i in flagged],
-                       **{k: v for k, v in summary.items() if v is not None}}}
-    schema.write(ctx.out(layout.tracking_manifest(s, q)), "tracking-manifest", manifest)
+    write_tracking(ctx, model, seq, vertices, fitter.faces,
+                   qa={"flagged_frames": [int(seq.frames[i]) for i in flagged],
+                       **{k: v for k, v in summary.items() if v is not None}})
     sheet = layout.report("track", s, q, suffix=".png")
     _write_sheet(ctx.out(sheet), obs, vertices, fitter, config)
     warnings = [SYNTHETIC_NOTE] if model.synthetic else []
@@ -132,6 +121,39 @@ def track_sequence(ctx: RunContext, progress: Progress) -> None:
                details={"per_frame": {"lmk_reproj_px": _listed(qa.lmk_reproj_px),
                                       "silhouette_iou": _listed(qa.silhouette_iou),
                                       "photometric": _listed(qa.photometric)}})
+
+
+def write_tracking(ctx: RunContext, model: HeadModel, seq: FlameSequence, vertices: np.ndarray, faces: np.ndarray,
+                   **manifest: object) -> None:
+    """A sequence's tracking outputs: NeRSemble tracking.npz, the posed mesh, GaussianAvatars flame_param per
+    frame and manifest.json (`manifest`: its fields beyond the common ones, such as qa or source)."""
+    layout, s, q = ctx.layout, ctx.item.subject, ctx.item.sequence
+    write_tracking_npz(ctx.out(layout.tracking_npz(s, q)), seq)
+    # The posed mesh, for viewers and reports that cannot pose FLAME themselves (they sit below tracking/).
+    np.savez_compressed(ctx.out(layout.tracking_mesh(s, q)), vertices=vertices.astype(np.float32),
+                        faces=np.asarray(faces, np.int32), frames=np.asarray(seq.frames, np.int32))
+    pad = {} if model.synthetic else {"n_shape": 300, "n_expr": 100}
+    files = [layout.relative(layout.tracking_npz(s, q))]
+    for i, frame in enumerate(seq.frames):
+        path = layout.flame_param(s, q, int(frame))
+        write_flame_param(ctx.out(path), seq, i, n_vertices=model.assets.n_vertices, **pad)
+        files.append(layout.relative(path))
+    schema.write(ctx.out(layout.tracking_manifest(s, q)), "tracking-manifest", {
+        "subject": s, "sequence": q, "flame_version": model.version, "n_frames": seq.n_frames,
+        "n_shape": int(seq.shape.shape[0]), "n_expr": seq.n_expr, "teeth": "teeth" in model.assets.masks,
+        "files": files, **manifest})
+
+
+def supplied_sequence(ctx: RunContext, path: Path, source: str) -> None:
+    """The `track-supplied` step: a sequence's tracking from the file its recording supplied, marked by source."""
+    layout, s, q = ctx.layout, ctx.item.subject, ctx.item.sequence
+    model = read_model(layout.flame_model_dir)
+    seq = read_supplied(path, read_sequence_meta(layout, s, q).n_frames, model)
+    write_tracking(ctx, model, seq, posed_vertices(model, seq), model.assets.f, source=source)
+    ctx.report(metrics={"frames": seq.n_frames},
+               warnings=[f"tracking supplied with the recording ({source}): not fitted to the images; such a root "
+                         f"is a fixture and is never released", *([SYNTHETIC_NOTE] if model.synthetic else [])],
+               details={"supplied": str(path), "source": source})
 
 
 def _listed(x: np.ndarray) -> list[float | None]:

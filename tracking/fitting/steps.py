@@ -1,11 +1,15 @@
 """The `gsdata track` stage: the head model (`flame-model`), the subject's shape, albedo and lighting
-(`track-subject`), every frame of every sequence (`track`), and the GaussianAvatars export (`track-export`)."""
+(`track-subject`), every frame of every sequence (`track`), and the GaussianAvatars export (`track-export`).
+A subject whose recording supplies its tracking (the synthetic speech rig) gets `track-supplied` instead of the
+fitting steps."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
+from capture.ingest.source import fitted_only, source_of, tracking_supplied
 from gsdata.layout import Layout
 from gsdata.records.sequence import sequence_cameras
 from gsdata.registry import Stage
@@ -67,6 +71,9 @@ class TrackSubject(Step):
 
     ignores = ("model", "sequence", "export")
 
+    def items(self, layout: Layout, params: TrackConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
+
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s = item.subject
         paths = [layout.flame_model_dir, layout.cameras_file(s)]
@@ -95,6 +102,9 @@ class CanonicalMesh(Step):
     after = ("track-subject",)
 
     reads = ("model",)
+
+    def items(self, layout: Layout, params: TrackConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         return [layout.flame_model_dir, layout.subject_fit(item.subject)]
@@ -129,6 +139,9 @@ class Track(Step):
 
     ignores = ("model", "export")
 
+    def items(self, layout: Layout, params: TrackConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
+
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s, q = item.subject, item.sequence
         return [layout.flame_model_dir, layout.cameras_file(s), layout.subject_fit(s),
@@ -145,6 +158,47 @@ class Track(Step):
         track_sequence(ctx, _progress(ctx))
 
 
+class TrackSupplied(Step):
+    name = "track-supplied"
+    help = ("a sequence's tracking supplied with its recording (the synthetic speech rig's performance), written as "
+            "the tracking outputs with the manifest's source saying so")
+    version = "1"
+    axes = ("subject", "sequence")
+    config = TrackConfig
+    after = ("flame-model", "ingest-sequence")
+
+    reads = ("model",)
+
+    def items(self, layout: Layout, params: TrackConfig) -> Iterable[Item]:
+        for s in layout.subjects():
+            if tracking_supplied(layout, s):
+                for take in source_of(layout, s).takes_of("sequence"):
+                    yield Item(subject=s, sequence=take.sequence)
+
+    def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
+        s, q = item.subject, item.sequence
+        # source.json holds the supplied file's source mark, which the manifest repeats
+        return [_supplied_file(layout, s, q), layout.ingest_source(s), layout.flame_model_dir,
+                layout.sequence_meta(s, q)]
+
+    def outputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
+        s, q = item.subject, item.sequence
+        return [layout.tracking_npz(s, q), layout.flame_param_dir(s, q), layout.tracking_manifest(s, q),
+                layout.tracking_mesh(s, q)]
+
+    def run(self, ctx: RunContext) -> None:
+        from tracking.fitting.run import supplied_sequence
+
+        s, q = ctx.item.subject, ctx.item.sequence
+        take = source_of(ctx.layout, s).sequence_take(q)
+        supplied_sequence(ctx, _supplied_file(ctx.layout, s, q), take.tracking.source)
+
+
+def _supplied_file(layout: Layout, s: str, q: str) -> Path:
+    source = source_of(layout, s)
+    return source.recording / source.sequence_take(q).tracking.path
+
+
 class TrackExport(Step):
     name = "track-export"
     help = ("GaussianAvatars-ready folder of a subject: images and fg_masks resampled to the centred pinhole "
@@ -157,6 +211,9 @@ class TrackExport(Step):
     after = ("track", "split")
 
     reads = ("export",)
+
+    def items(self, layout: Layout, params: TrackConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
 
     def inputs(self, layout: Layout, item: Item, params: TrackConfig) -> list[Path]:
         s = item.subject
@@ -185,9 +242,11 @@ def _progress(ctx: RunContext):
 
 
 
-STEPS = (FlameModel(), TrackSubject(), CanonicalMesh(), Track(), TrackExport())
+STEPS = (FlameModel(), TrackSubject(), CanonicalMesh(), Track(), TrackSupplied(), TrackExport())
 
 STAGE = Stage(description="Multi-view FLAME tracking in VHAP's stages: rigid, landmarks, silhouette and "
               "colour with SH lighting; shape once per subject; sequential per-frame tracking and a global "
-              "temporal refinement; NeRSemble tracking.npz, GaussianAvatars flame_param and export.",
+              "temporal refinement; NeRSemble tracking.npz, GaussianAvatars flame_param and export. A subject whose "
+              "recording supplies its tracking (the synthetic speech rig) gets it written by track-supplied instead, "
+              "and no fitting step.",
               config=TrackConfig, steps=STEPS)

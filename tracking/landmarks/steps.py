@@ -3,9 +3,11 @@ with their inlier views, refits and fills, and smoothed (`landmarks-3d`)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from capture.ingest.source import fitted_only
 from gsdata.layout import Layout
 from gsdata.media.image import read_alpha, read_rgb_if_any, write_png
 from gsdata.records.cameras import subject_cameras_in_order
@@ -48,6 +50,9 @@ class Landmarks2D(Step):
     after = ("ingest-sequence",)
 
     reads = ("detection",)
+
+    def items(self, layout: Layout, params: LandmarksConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
 
     def inputs(self, layout: Layout, item: Item, params: LandmarksConfig) -> list[Path]:
         s, q, c = item.subject, item.sequence, item.camera
@@ -95,6 +100,9 @@ class Landmarks3D(Step):
     axes = ("subject", "sequence")
     config = LandmarksConfig
     after = ("landmarks", "calibrate", "matte")
+
+    def items(self, layout: Layout, params: LandmarksConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
 
     def inputs(self, layout: Layout, item: Item, params: LandmarksConfig) -> list[Path]:
         s, q = item.subject, item.sequence

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
+from capture.ingest.source import fitted_only
 from gsdata.layout import Layout
 from gsdata.media.image import read_rgb, write_alpha
 from gsdata.records.sequence import read_sequence_meta
@@ -25,6 +27,9 @@ class Matte(Step):
     axes = ("subject", "sequence", "camera")
     config = MatteConfig
     after = ("ingest-sequence", "ingest-captures")
+
+    def items(self, layout: Layout, params: MatteConfig) -> Iterable[Item]:
+        return fitted_only(layout, super().items(layout, params))
 
     def inputs(self, layout: Layout, item: Item, params: MatteConfig) -> list[Path]:
         s, q, c = item.subject, item.sequence, item.camera

@@ -16,7 +16,7 @@ class Speech(Step):
     version = "1"
     axes = ("subject",)
     config = TrainConfig
-    after = ("track", "split", "flame-model")
+    after = ("track", "track-supplied", "split", "flame-model")
 
     reads = ("speech",)
 
