@@ -1,9 +1,11 @@
 """`make demo`: the canonical flow on the synthetic rig, ending in a report.
 
-    gsdata synth-rig OUT --cameras 8 --sentences 3 --seed 0 --faults all
+    gsdata synth-rig OUT --cameras 8 --sentences 3 --seed 0 --faults all --first-subject 4
     gsdata ingest OUT/recording --root OUT/data
     gsdata run all --root OUT/data
     gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
+
+The demo films subject 4 (the paper numbers its subjects 1-6), so `make train SUBJECT=4` trains it.
 
 Each command runs as a user would run it, its progress lines streamed to the terminal and kept
 in OUT/logs/. A stage that is not built yet is recorded as missing and the flow goes on with what
@@ -32,6 +34,8 @@ from typing import IO
 from gsdata.dataset import now_iso
 
 NOT_BUILT = 2
+DEMO_SUBJECT = 4
+"""The subject the demo films, numbered as the paper numbers its subjects: `make train SUBJECT=4` trains it."""
 
 
 @dataclass
@@ -106,33 +110,41 @@ def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) ->
     return CommandResult(name, ["gsdata", *argv], status, round(seconds, 2), returncode, tail), "".join(out_lines)
 
 
-def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults: str) -> bool:
+def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults: str,
+                      subject: int = DEMO_SUBJECT) -> bool:
     """Whether OUT already holds a synthetic recording made with these settings (synth-rig.json)."""
     try:
         config = json.loads((out / "synth-rig.json").read_text())["config"]
     except (OSError, ValueError, KeyError):
         return False
-    wanted = {"cameras": cameras, "sentences": sentences, "seed": seed, "faults": faults}
+    wanted = {"cameras": cameras, "sentences": sentences, "seed": seed, "faults": faults, "first_subject": subject}
     return (out / "recording").is_dir() and all(config.get(k) == v for k, v in wanted.items())
 
 
-def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False,
-         sets: tuple[str, ...] = ()) -> dict:
-    out = out.absolute()
-    if fresh and out.exists():
-        shutil.rmtree(out)
-    logs = out / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
+def flow_commands(out: Path, cameras: int, sentences: int, seed: int, faults: str, subject: int = DEMO_SUBJECT,
+                  sets: tuple[str, ...] = ()) -> list[tuple[str, list[str], Path | None]]:
+    """The demo's commands: (name, gsdata arguments, the path it needs, or None)."""
     recording, data, gt = out / "recording", out / "data", out / "ground_truth"
-    flow = [
+    return [
         ("synth-rig", ["synth-rig", str(out), "--cameras", str(cameras), "--sentences", str(sentences),
-                       "--seed", str(seed), "--faults", faults, "--force"], None),
+                       "--seed", str(seed), "--faults", faults, "--first-subject", str(subject), "--force"], None),
         ("ingest", ["ingest", str(recording), "--root", str(data), "--keep-going"], recording),
         ("run", ["run", "all", "--root", str(data), "--keep-going",
                  "--set", f"flame-model.model.flame_dir={out / 'flame'}", *(a for s in sets for a in ("--set", s))],
          data),
         ("eval", ["eval", "--root", str(data), "--gt", str(gt), "--stage", "all", "--json"], gt),
     ]
+
+
+def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False,
+         sets: tuple[str, ...] = (), subject: int = DEMO_SUBJECT) -> dict:
+    out = out.absolute()
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    recording, data = out / "recording", out / "data"
+    flow = flow_commands(out, cameras, sentences, seed, faults, subject, sets)
     results: list[CommandResult] = []
     metrics: dict = {}
     for name, argv, needs in flow:
@@ -140,7 +152,7 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
             results.append(CommandResult(name, ["gsdata", *argv], "skipped",
                                          tail=[f"{needs} does not exist (an earlier command did not make it)"]))
             continue
-        if name == "synth-rig" and recording_matches(out, cameras, sentences, seed, faults):
+        if name == "synth-rig" and recording_matches(out, cameras, sentences, seed, faults, subject):
             results.append(CommandResult(name, ["gsdata", *argv], "ok", tail=[f"reused {recording} (same settings; "
                                                                                "make demo FRESH=1 starts over)"]))
             print(f"gsdata demo: {results[-1].tail[0]}", file=sys.stderr, flush=True)
@@ -195,10 +207,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sentences", type=int, default=3, help="TIMIT sentences spoken (the paper's demo: 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the synthetic rig")
     p.add_argument("--faults", default="all", help="faults to inject ('all', 'none' or a list)")
+    p.add_argument("--subject", type=int, default=DEMO_SUBJECT,
+                   help="number of the subject filmed (S<n>; `make train SUBJECT=<n>` trains it)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="STEP.KEY=VALUE",
                    help="passed to `gsdata run all` (e.g. cheaper tracking for a quick check); repeatable")
     args = p.parse_args(argv)
-    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh, tuple(args.sets))
+    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh, tuple(args.sets),
+                  args.subject)
     ran = [c["name"] for c in report["commands"] if c["status"] == "ok"]
     failed = [c["name"] for c in report["commands"] if c["status"] == "failed"]
     print(f"gsdata demo: ran {', '.join(ran) or 'nothing'}; missing {', '.join(report['missing']) or 'nothing'}"

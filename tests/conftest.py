@@ -99,6 +99,8 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+DEMO_SUBJECT = "S4"
+"""The subject the demo films (gsdata.demo.DEMO_SUBJECT, numbered as the paper numbers its subjects)."""
 DEMO_AVATAR_ITERATIONS = 60
 """Avatar iterations of the demo fixture: enough to check the chain and that training lowers the loss."""
 DEMO_SPEECH_SETS = ("--set", "speech.speech.schedule.encoder_iterations=3", "--set",

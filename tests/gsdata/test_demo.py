@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import DEMO_SUBJECT
 
 from synth.eval import EVALUATORS
 
@@ -34,7 +35,7 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
 def test_the_demo_trains_an_avatar_that_learns(demo_run):
     """The fixture trains a few iterations (conftest.DEMO_AVATAR_ITERATIONS): the chain reaches the avatar,
     writes GaussianAvatars' files and the training lowers the loss."""
-    folder = demo_run / "data" / "training" / "S1" / "avatar"
+    folder = demo_run / "data" / "training" / DEMO_SUBJECT / "avatar"
     for name in ("point_cloud.ply", "flame_param.npz", "report.json", "heldout.png"):
         assert (folder / name).is_file(), name
     report = json.loads((folder / "report.json").read_text())

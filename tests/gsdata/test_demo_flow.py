@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import time
 from pathlib import Path
 
 import pytest
 
+from gsdata import demo
 from gsdata.demo import recording_matches, run_command
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_a_command_streams_its_progress_and_keeps_it_in_the_log(toy_root, tmp_path: Path, capfd):
@@ -23,10 +27,11 @@ def test_a_command_streams_its_progress_and_keeps_it_in_the_log(toy_root, tmp_pa
 def test_the_recording_is_reused_only_with_the_same_settings(tmp_path: Path):
     (tmp_path / "recording").mkdir()
     (tmp_path / "synth-rig.json").write_text(json.dumps(
-        {"config": {"cameras": 3, "sentences": 1, "seed": 0, "faults": "all"}}))
+        {"config": {"cameras": 3, "sentences": 1, "seed": 0, "faults": "all", "first_subject": 4}}))
     assert recording_matches(tmp_path, 3, 1, 0, "all")
     assert not recording_matches(tmp_path, 4, 1, 0, "all")
     assert not recording_matches(tmp_path, 3, 1, 1, "all")
+    assert not recording_matches(tmp_path, 3, 1, 0, "all", subject=1)  # a recording of S1 is not the demo's S4
     (tmp_path / "synth-rig.json").write_text("{")
     assert not recording_matches(tmp_path, 3, 1, 0, "all")
 
@@ -34,8 +39,6 @@ def test_the_recording_is_reused_only_with_the_same_settings(tmp_path: Path):
 def test_a_stopped_demo_takes_its_command_and_the_command_children_with_it(tmp_path: Path, monkeypatch):
     """A demo killed by a test timeout or Ctrl-C must not leave `gsdata run` and its pool workers running."""
     import signal
-
-    from gsdata import demo
 
     fake = tmp_path / "gsdata"
     fake.write_text("#!/bin/sh\nsleep 300 &\necho $! > \"$1\"\nwait\n")
@@ -70,3 +73,11 @@ def _alive(pid: int) -> bool:
     except (FileNotFoundError, ProcessLookupError):
         return False
     return state != "Z"
+
+
+def test_the_demo_films_subject_4_which_make_train_subject_4_trains(tmp_path: Path):
+    synth = demo.flow_commands(tmp_path, 4, 3, 0, "all")[0][1]
+    assert synth[synth.index("--first-subject") + 1] == "4"
+    made = subprocess.run(["make", "-n", "train", "SUBJECT=4"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0 and "--subject S4" in made.stdout, made.stdout + made.stderr
+

@@ -10,7 +10,7 @@ from urllib.parse import unquote, urlparse
 
 import pytest
 from browser import chrome, screenshot
-from conftest import run_cli
+from conftest import DEMO_SUBJECT, run_cli
 
 from gsdata.dataset import init_root
 from gsdata.layout import Layout
@@ -87,14 +87,14 @@ def test_report_of_a_root_where_only_ingest_ran(ci_root: Path, tmp_path: Path):
 
 @pytest.mark.slow
 def test_report_of_the_demo_root(demo_run: Path, tmp_path: Path):
-    root = demo_run / "data"
+    root, S = demo_run / "data", DEMO_SUBJECT
     index = _report(root)
     driver = chrome()
     try:
         cells: dict = {}
         for page in _pages(index):
             cells.update(check_page(driver, page.as_uri()))
-        driver.get((index.parent / "index_files" / "S1__SA1.html").as_uri())
+        driver.get((index.parent / "index_files" / f"{S}__SA1.html").as_uri())
         n_audio = len(driver.find_elements("tag name", "audio"))
         screenshot(driver, tmp_path / "report_demo_sequence.png")
         driver.get(index.as_uri())
@@ -103,11 +103,10 @@ def test_report_of_the_demo_root(demo_run: Path, tmp_path: Path):
         driver.quit()
     assert n_audio == 1
     for step, name in (("calibrate", "reproj_rms_px"), ("track", "frames"), ("align", "words")):
-        item = "S1" if step == "calibrate" else "S1/SA1"
+        item = S if step == "calibrate" else f"{S}/SA1"
         assert cells[(step, item, name)] == reported(root, step, item, name), (step, name)
     made = {p.name for p in (index.parent / "index_files" / "full").iterdir()}
-    assert {"S1__SA1__sync.png", "S1__SA1__words.png", "S1__SA1__mattes.png", "S1__SA1__landmarks.png",
-            "S1__SA1__qa.png"} <= made, made
+    assert {f"{S}__SA1__{name}.png" for name in ("sync", "words", "mattes", "landmarks", "qa")} <= made, made
 
 
 def test_a_broken_stage_report_is_named_and_the_rest_is_written(tmp_path: Path):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser import chrome, screenshot
+from conftest import DEMO_SUBJECT
 
 from gsdata.geometry.binding import face_frames
 from gsdata.layout import Layout
@@ -56,8 +57,8 @@ def _wait_for(q: queue.Queue, text: str, seen: list[str]) -> str:
 def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: Path):
     root = demo_run / "data"
     layout = Layout(root)
-    meta = read_sequence_meta(layout, "S1", "SA1")
-    cameras = [c for c in read_cameras_json(layout.cameras_file("S1")) if c in meta.cameras]
+    meta = read_sequence_meta(layout, DEMO_SUBJECT, "SA1")
+    cameras = [c for c in read_cameras_json(layout.cameras_file(DEMO_SUBJECT)) if c in meta.cameras]
     port = _free_port()
     exe = Path(sys.executable).with_name("gsdata")
     proc = subprocess.Popen([str(exe), "view", str(root), "--port", str(port)], stdout=subprocess.PIPE,
@@ -65,11 +66,11 @@ def test_view_shows_the_cameras_and_the_tracked_mesh(demo_run: Path, tmp_path: P
     seen: list[str] = []
     try:
         lines = _lines(proc)
-        scene = _wait_for(lines, "scene S1/SA1", seen)
+        scene = _wait_for(lines, f"scene {DEMO_SUBJECT}/SA1", seen)
         url = _wait_for(lines, "open http://127.0.0.1:", seen).split("open ")[1].split(" ")[0]
         assert url == f"http://127.0.0.1:{port}"
         assert f"{len(cameras)} cameras" in scene and f"x {meta.n_frames} frames" in scene, scene
-        assert ("splats from" in scene) == (avatar_ply(layout, "S1") is not None), scene  # when trained
+        assert ("splats from" in scene) == (avatar_ply(layout, DEMO_SUBJECT) is not None), scene  # when trained
         driver = chrome(1280, 800)
         try:
             driver.get(url)
