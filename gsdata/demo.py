@@ -4,8 +4,10 @@
     gsdata ingest OUT/recording --root OUT/data
     gsdata run all --root OUT/data
     gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
+    gsdata animate --root OUT/data --subject S4 --audio SPEECH.wav -o OUT/animation/S4_SEQ.mp4 --strip ...
 
-The demo films subject 4 (the paper numbers its subjects 1-6), so `make train SUBJECT=4` trains it.
+The demo films subject 4 (the paper numbers its subjects 1-6), so `make train SUBJECT=4` trains it. Once its
+speech model is trained, `gsdata animate` drives it with the recorded speech of a sentence it did not train on.
 
 Each command runs as a user would run it, its progress lines streamed to the terminal and kept
 in OUT/logs/. A stage that is not built yet is recorded as missing and the flow goes on with what
@@ -32,10 +34,13 @@ from pathlib import Path
 from typing import IO
 
 from gsdata.dataset import now_iso
+from gsdata.layout import Layout
 
 NOT_BUILT = 2
 DEMO_SUBJECT = 4
 """The subject the demo films, numbered as the paper numbers its subjects: `make train SUBJECT=4` trains it."""
+ANIMATION_DIR = "animation"
+"""OUT/animation: the held-out sentence's mp4 and its frame strip."""
 
 
 @dataclass
@@ -136,6 +141,50 @@ def flow_commands(out: Path, cameras: int, sentences: int, seed: int, faults: st
     ]
 
 
+def held_out_sentence(splits: dict) -> tuple[str, str] | None:
+    """The sequence to animate and how it relates to training: the test split's first, else the val split's,
+    else one the splits left out, else (a few sentences leave none out) the train split's first, said so."""
+    for key in ("test", "val"):
+        if splits.get(key):
+            return splits[key][0], f"{key} split"
+    for excluded in splits.get("excluded", []):
+        return excluded["sequence"], f"in no split: {excluded['reason']}"
+    if splits.get("train"):
+        return splits["train"][0], "train split: every sentence trained the model, none is held out"
+    return None
+
+
+def animate_held_out(out: Path, data: Path, subject: str, logs: Path) -> dict:
+    """`gsdata animate` on the recorded speech of a sentence the subject's speech model did not train on: the mp4
+    and a frame strip under OUT/animation, or the reason there are none."""
+    layout = Layout(data)
+    report = layout.report("speech", subject)
+    if not report.is_file():
+        return {"reason": f"no speech model of {subject}: the speech step did not run or failed "
+                          f"(`gsdata status speech --failed --root {data}`)"}
+    speech = json.loads(report.read_text())
+    if speech.get("metrics", {}).get("trained") is False:
+        return {"reason": "; ".join(speech.get("warnings") or [f"no speech model of {subject} was trained"])}
+    try:
+        splits = json.loads(layout.splits_file(subject).read_text())
+    except (OSError, ValueError) as exc:
+        return {"reason": f"{layout.splits_file(subject)}: unreadable ({exc})"}
+    picked = held_out_sentence(splits)
+    if picked is None:
+        return {"reason": f"{layout.splits_file(subject)} lists no sequence"}
+    sequence, held_out = picked
+    name = f"{subject}_{sequence}"
+    video, strip = out / ANIMATION_DIR / f"{name}.mp4", out / ANIMATION_DIR / f"{name}_strip.png"
+    argv = ["animate", "--root", str(data), "--subject", subject,
+            "--audio", str(layout.audio_speech(subject, sequence)), "-o", str(video), "--strip", str(strip)]
+    print(f"gsdata demo: {' '.join(['gsdata', *argv])}", file=sys.stderr, flush=True)
+    result, _ = run_command("animate", argv, logs)
+    found = {"subject": subject, "sequence": sequence, "held_out": held_out, "command": asdict(result)}
+    if result.status != "ok":
+        return {**found, "reason": f"gsdata animate {result.status}: {(result.tail or [''])[-1]}"}
+    return {**found, "video": str(video.relative_to(out)), "strip": str(strip.relative_to(out))}
+
+
 def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False,
          sets: tuple[str, ...] = (), subject: int = DEMO_SUBJECT) -> dict:
     out = out.absolute()
@@ -164,13 +213,16 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
             metrics = json.loads(stdout or "{}")
     pictures = sorted(str(p.relative_to(out)) for p in out.glob("preview/*.png"))
     pictures += sorted(str(p.relative_to(out)) for p in data.glob("reports/*/*.png")) if data.exists() else []
+    animation = animate_held_out(out, data, f"S{subject}", logs) if data.exists() else {
+        "reason": f"{data} does not exist"}
     html = None
     if data.exists():
         result, stdout = run_command("report", ["report", str(data)], logs)
         html = stdout.strip() if result.status == "ok" else None
     report = {"created": now_iso(), "out": str(out),
               "commands": [asdict(r) for r in results], "eval": metrics, "pictures": pictures,
-              "missing": [r.name for r in results if r.status in ("not built", "skipped")], "html": html}
+              "missing": [r.name for r in results if r.status in ("not built", "skipped")], "html": html,
+              "animation": animation}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(render_markdown(report))
     return report
@@ -192,10 +244,20 @@ def render_markdown(report: dict) -> str:
         lines += ["", "Not run (not built yet, or their input is missing): " + ", ".join(report["missing"])]
     if report.get("html"):
         lines += ["", f"The HTML report: [{report['html']}]({report['html']})"]
+    lines += ["", "## Speech animation", "", *_animation_lines(report.get("animation") or {})]
     if report["pictures"]:
         lines += ["", "## Pictures", ""]
         lines += [f"![{Path(p).stem}]({p})" for p in report["pictures"]]
     return "\n".join(lines) + "\n"
+
+
+def _animation_lines(animation: dict) -> list[str]:
+    if "video" not in animation:
+        return [f"No animation: {animation.get('reason', 'not attempted')}."]
+    who = f"{animation['subject']} {animation['sequence']}"
+    return [f"{who} ({animation['held_out']}), its recorded speech driving the speech model (`gsdata animate`):", "",
+            f"![{who} frame strip]({animation['strip']})", "",
+            f"[{who} video with its audio (mp4)]({animation['video']})"]
 
 
 def main(argv: list[str] | None = None) -> int:

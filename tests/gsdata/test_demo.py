@@ -30,6 +30,8 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     assert "reports/track/" in markdown
     assert "preview/cameras.png" in markdown and any(p.startswith("preview/mouth_") for p in report["pictures"])
     assert (out / "preview" / "cameras.png").exists()
+    # no speech model (see above), so no animation: the report says why
+    assert "train split is empty" in report["animation"]["reason"] and "## Speech animation" in markdown
 
 
 def test_the_demo_trains_an_avatar_that_learns(demo_run):

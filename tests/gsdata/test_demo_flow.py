@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from gsdata import demo
+from gsdata import demo, schema
 from gsdata.demo import recording_matches, run_command
+from gsdata.layout import Layout
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -81,3 +82,50 @@ def test_the_demo_films_subject_4_which_make_train_subject_4_trains(tmp_path: Pa
     made = subprocess.run(["make", "-n", "train", "SUBJECT=4"], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert made.returncode == 0 and "--subject S4" in made.stdout, made.stdout + made.stderr
 
+
+def test_the_animated_sentence_is_held_out_when_one_is():
+    splits = {"train": ["SA1", "SA2"], "val": ["SX9"], "test": ["SX3"], "excluded": []}
+    assert demo.held_out_sentence(splits) == ("SX3", "test split")
+    assert demo.held_out_sentence({**splits, "test": []}) == ("SX9", "val split")
+    excluded = {"train": ["SA1"], "val": [], "test": [], "excluded": [{"sequence": "SX4", "reason": "mismatch"}]}
+    assert demo.held_out_sentence(excluded) == ("SX4", "in no split: mismatch")
+    assert demo.held_out_sentence({"train": ["SA1"], "val": [], "test": [], "excluded": []}) == (
+        "SA1", "train split: every sentence trained the model, none is held out")
+    assert demo.held_out_sentence({"train": [], "val": [], "test": [], "excluded": []}) is None
+
+
+def _speech_report(layout: Layout, metrics: dict, warnings: list[str]) -> None:
+    schema.write(layout.report("speech", "S4"), "stage-report", {
+        "step": "speech", "item": {"subject": "S4", "sequence": None, "camera": None}, "code_version": "1",
+        "status": "warning" if warnings else "ok", "started": "2026-01-01T00:00:00+00:00", "duration_s": 1.0,
+        "metrics": metrics, "warnings": warnings, "pictures": []})
+
+
+def test_the_demo_report_says_why_there_is_no_animation(tmp_path: Path):
+    layout = Layout(tmp_path / "data")
+    logs = tmp_path / "logs"
+    assert "did not run or failed" in demo.animate_held_out(tmp_path, layout.root, "S4", logs)["reason"]
+    _speech_report(layout, {"trained": False}, ["splits.json: the train split is empty"])
+    why = demo.animate_held_out(tmp_path, layout.root, "S4", logs)
+    assert why == {"reason": "splits.json: the train split is empty"}
+    assert "No animation: splits.json: the train split is empty." in demo._animation_lines(why)
+
+
+def test_the_demo_animates_the_held_out_sentence_and_links_its_video_and_strip(tmp_path: Path, monkeypatch):
+    layout = Layout(tmp_path / "data")
+    _speech_report(layout, {"lve_train_mm": 3.0}, [])
+    layout.splits_file("S4").parent.mkdir(parents=True, exist_ok=True)
+    layout.splits_file("S4").write_text(json.dumps({"train": ["SA1"], "val": [], "test": ["SX3"], "excluded": []}))
+    calls = []
+
+    def animate(name, argv, logs, echo=True):
+        calls.append(argv)
+        return demo.CommandResult(name, ["gsdata", *argv], "ok"), ""
+
+    monkeypatch.setattr(demo, "run_command", animate)
+    animation = demo.animate_held_out(tmp_path, layout.root, "S4", tmp_path / "logs")
+    argv = calls[0]
+    assert argv[argv.index("--audio") + 1] == str(layout.audio_speech("S4", "SX3"))
+    assert animation["video"] == "animation/S4_SX3.mp4" and animation["strip"] == "animation/S4_SX3_strip.png"
+    lines = "\n".join(demo._animation_lines(animation))
+    assert "![S4 SX3 frame strip](animation/S4_SX3_strip.png)" in lines and "(animation/S4_SX3.mp4)" in lines

@@ -15,6 +15,7 @@ from conftest import run_cli
 
 from gsdata import schema
 from gsdata.layout import Layout
+from gsdata.media.image import read_rgb
 from synth.config import SynthRigConfig
 from synth.takes import plan_session
 from synth.truth import TruthLayout
@@ -101,6 +102,12 @@ def test_run_all_writes_the_performance_as_tracking_and_trains_the_speech_model(
             assert np.allclose(mesh["vertices"][:, :performed.shape[1]], performed, atol=1e-6)
         assert len(list(layout.flame_param_dir(SUBJECT, q).glob("*.npz"))) == manifest["n_frames"] == len(performed)
     assert (layout.training_dir(SUBJECT, "speech") / "model.pt").is_file()
+    video, strip = speech_rig / "SA1.mp4", speech_rig / "SA1_strip.png"
+    rc, _, err = run_cli("animate", "--root", str(root), "--subject", SUBJECT, "--audio",
+                         str(layout.audio_speech(SUBJECT, "SA1")), "-o", str(video), "--strip", str(strip))
+    assert rc == 0 and video.stat().st_size > 0, err
+    picture = read_rgb(strip)
+    assert picture.shape[1] >= 6 * picture.shape[0] // 2 and picture.std() > 0
     rc, out, err = run_cli("run", "all", "--root", str(root), "--dry-run", "--json", *TINY_SPEECH)
     assert rc == 0 and not any(json.loads(out).values()), out
     rc, _, err = run_cli("release", "--root", str(root), "--version", "v1")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from training.speech.animate import virtual_view, write_meshes, write_video
+from training.speech.animate import frame_strip, virtual_view, write_meshes, write_video
 
 
 def test_video_has_frames_at_fps_and_the_audio(tmp_path):
@@ -35,3 +35,10 @@ def test_orbit_swings_the_view_and_keeps_the_head_in_front():
     view = virtual_view(np.zeros(3), 20, orbit=True)
     depth = np.einsum("tij,j->ti", view.R, np.zeros(3)) + view.t
     assert np.all(depth[:, 2] > 0.5) and np.ptp(view.R[:, 0, 0]) > 0.3
+
+
+def test_frame_strip_spreads_frames_over_the_animation():
+    frames = [np.full((4, 5, 3), i, np.uint8) for i in range(11)]
+    strip = frame_strip(frames, count=6)
+    assert strip.shape == (4, 30, 3) and strip[0, ::5, 0].tolist() == [0, 2, 4, 6, 8, 10]
+    assert frame_strip(frames[:2], count=6).shape == (4, 10, 3)

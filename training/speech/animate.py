@@ -100,6 +100,13 @@ def shaded_frames(vertices: np.ndarray, faces: np.ndarray, view: View) -> list[n
     return out
 
 
+def frame_strip(frames: list[np.ndarray], count: int = 6) -> np.ndarray:
+    """(H, count * W, 3) uint8: `count` frames spread evenly over the animation, side by side (fewer when it
+    is shorter), for a report."""
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int))
+    return np.concatenate([frames[i] for i in picks], axis=1)
+
+
 def write_video(path: Path, frames: list[np.ndarray], fps: float, audio: np.ndarray, rate: int) -> None:
     """H.264 mp4 (mpeg4 where libx264 is absent) with the audio as AAC, through PyAV."""
     from fractions import Fraction

@@ -17,12 +17,15 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--orbit", action="store_true", help="a virtual camera swinging around the head "
                         "(default: a fixed frontal one; --camera SERIAL renders from that calibrated camera)")
     parser.add_argument("--ply", action="store_true", help="also write one PLY mesh per frame (trimesh)")
+    parser.add_argument("--strip", type=Path, default=None, metavar="PNG",
+                        help="also write a strip of frames spread over the video, side by side, as a PNG")
 
 
 def _command(args: argparse.Namespace, config: NoParams) -> int:
     from gsdata.cli import item_filter
     from gsdata.dataset import open_root
     from gsdata.errors import GsdataError
+    from gsdata.media.image import write_png
     from training.speech import animate
     from training.speech.artifact import load_trained
     from training.speech.audio import load_waveform
@@ -46,6 +49,8 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
         view = animate.virtual_view(trained.subject.template.mean(0), len(verts), args.orbit)
     frames = animate.shaded_frames(verts, trained.subject.faces, view)
     animate.write_video(args.output, frames, trained.fps, wave, rate)
+    if args.strip is not None:
+        write_png(args.strip, animate.frame_strip(frames))
     console.summary(f"gsdata animate: {len(verts)} frames at {trained.fps:g} fps -> {args.output} "
                     f"(shaded mesh: no trained Gaussian avatar yet), meshes in {files[0]}")
     return 0
