@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from training.speech.animate import frame_strip, virtual_view, write_meshes, write_video
 
@@ -42,3 +43,20 @@ def test_frame_strip_spreads_frames_over_the_animation():
     strip = frame_strip(frames, count=6)
     assert strip.shape == (4, 30, 3) and strip[0, ::5, 0].tolist() == [0, 2, 4, 6, 8, 10]
     assert frame_strip(frames[:2], count=6).shape == (4, 10, 3)
+
+
+@pytest.mark.parametrize("orbit", [False, True])
+def test_the_virtual_view_shows_the_head_upright_and_unmirrored(orbit):
+    centre = np.array([0.0, 0.02, 0.01])
+    view = virtual_view(centre, 9, orbit=orbit)
+
+    def pixel(point: np.ndarray, i: int) -> np.ndarray:
+        cam = view.R[i] @ point + view.t[i]
+        return (view.K @ cam)[:2] / cam[2]
+
+    for i in range(9):
+        centre_px = pixel(centre, i)
+        assert pixel(centre + [0, 0.1, 0], i)[1] < centre_px[1]  # the top of the head (+y) is higher in the image
+        assert np.all(np.linalg.det(view.R) > 0)
+    # seen from the front, the subject's left (+x) is on the image's right, as a camera (not a mirror) shows it
+    assert pixel(centre + [0.1, 0, 0], 4 if orbit else 0)[0] > pixel(centre, 4 if orbit else 0)[0]

@@ -38,7 +38,8 @@ def virtual_view(centre: np.ndarray, n: int, orbit: bool) -> View:
     for a in az:
         eye = centre + VIEW_DISTANCE_M * np.array([np.sin(a), 0.0, np.cos(a)])
         z = (centre - eye) / np.linalg.norm(centre - eye)
-        x = np.cross(z, [0.0, -1.0, 0.0])
+        # OpenCV axes: x right, y down (world -y), z forward; x = y cross z keeps them right-handed
+        x = np.cross([0.0, -1.0, 0.0], z)
         x /= np.linalg.norm(x)
         y = np.cross(z, x)
         R = np.stack([x, y, z])
