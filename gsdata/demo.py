@@ -1,9 +1,13 @@
 """`make demo`: the canonical flow on the synthetic rig, ending in a report.
 
-    gsdata synth-rig OUT --cameras 8 --sentences 3 --seed 0 --faults all
+    gsdata synth-rig OUT --cameras 8 --sentences 3 --seed 0 --faults all --first-subject 4
     gsdata ingest OUT/recording --root OUT/data
     gsdata run all --root OUT/data
     gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
+    gsdata animate --root OUT/data --subject S4 --audio SPEECH.wav -o OUT/animation/S4_SEQ.mp4 --strip ...
+
+The demo films subject 4 (the paper numbers its subjects 1-6), so `make train SUBJECT=4` trains it. Once its
+speech model is trained, `gsdata animate` drives it with the recorded speech of a sentence it did not train on.
 
 Each command runs as a user would run it, its progress lines streamed to the terminal and kept
 in OUT/logs/. A stage that is not built yet is recorded as missing and the flow goes on with what
@@ -30,8 +34,13 @@ from pathlib import Path
 from typing import IO
 
 from gsdata.dataset import now_iso
+from gsdata.layout import Layout
 
 NOT_BUILT = 2
+DEMO_SUBJECT = 4
+"""The subject the demo films, numbered as the paper numbers its subjects: `make train SUBJECT=4` trains it."""
+ANIMATION_DIR = "animation"
+"""OUT/animation: the held-out sentence's mp4 and its frame strip."""
 
 
 @dataclass
@@ -106,33 +115,85 @@ def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) ->
     return CommandResult(name, ["gsdata", *argv], status, round(seconds, 2), returncode, tail), "".join(out_lines)
 
 
-def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults: str) -> bool:
+def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults: str,
+                      subject: int = DEMO_SUBJECT) -> bool:
     """Whether OUT already holds a synthetic recording made with these settings (synth-rig.json)."""
     try:
         config = json.loads((out / "synth-rig.json").read_text())["config"]
     except (OSError, ValueError, KeyError):
         return False
-    wanted = {"cameras": cameras, "sentences": sentences, "seed": seed, "faults": faults}
+    wanted = {"cameras": cameras, "sentences": sentences, "seed": seed, "faults": faults, "first_subject": subject}
     return (out / "recording").is_dir() and all(config.get(k) == v for k, v in wanted.items())
 
 
-def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False,
-         sets: tuple[str, ...] = ()) -> dict:
-    out = out.absolute()
-    if fresh and out.exists():
-        shutil.rmtree(out)
-    logs = out / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
+def flow_commands(out: Path, cameras: int, sentences: int, seed: int, faults: str, subject: int = DEMO_SUBJECT,
+                  sets: tuple[str, ...] = ()) -> list[tuple[str, list[str], Path | None]]:
+    """The demo's commands: (name, gsdata arguments, the path it needs, or None)."""
     recording, data, gt = out / "recording", out / "data", out / "ground_truth"
-    flow = [
+    return [
         ("synth-rig", ["synth-rig", str(out), "--cameras", str(cameras), "--sentences", str(sentences),
-                       "--seed", str(seed), "--faults", faults, "--force"], None),
+                       "--seed", str(seed), "--faults", faults, "--first-subject", str(subject), "--force"], None),
         ("ingest", ["ingest", str(recording), "--root", str(data), "--keep-going"], recording),
         ("run", ["run", "all", "--root", str(data), "--keep-going",
                  "--set", f"flame-model.model.flame_dir={out / 'flame'}", *(a for s in sets for a in ("--set", s))],
          data),
         ("eval", ["eval", "--root", str(data), "--gt", str(gt), "--stage", "all", "--json"], gt),
     ]
+
+
+def held_out_sentence(splits: dict) -> tuple[str, str] | None:
+    """The sequence to animate and how it relates to training: the test split's first, else the val split's,
+    else one the splits left out, else (a few sentences leave none out) the train split's first, said so."""
+    for key in ("test", "val"):
+        if splits.get(key):
+            return splits[key][0], f"{key} split"
+    for excluded in splits.get("excluded", []):
+        return excluded["sequence"], f"in no split: {excluded['reason']}"
+    if splits.get("train"):
+        return splits["train"][0], "train split: every sentence trained the model, none is held out"
+    return None
+
+
+def animate_held_out(out: Path, data: Path, subject: str, logs: Path) -> dict:
+    """`gsdata animate` on the recorded speech of a sentence the subject's speech model did not train on: the mp4
+    and a frame strip under OUT/animation, or the reason there are none."""
+    layout = Layout(data)
+    report = layout.report("speech", subject)
+    if not report.is_file():
+        return {"reason": f"no speech model of {subject}: the speech step did not run or failed "
+                          f"(`gsdata status speech --failed --root {data}`)"}
+    speech = json.loads(report.read_text())
+    if speech.get("metrics", {}).get("trained") is False:
+        return {"reason": "; ".join(speech.get("warnings") or [f"no speech model of {subject} was trained"])}
+    try:
+        splits = json.loads(layout.splits_file(subject).read_text())
+    except (OSError, ValueError) as exc:
+        return {"reason": f"{layout.splits_file(subject)}: unreadable ({exc})"}
+    picked = held_out_sentence(splits)
+    if picked is None:
+        return {"reason": f"{layout.splits_file(subject)} lists no sequence"}
+    sequence, held_out = picked
+    name = f"{subject}_{sequence}"
+    video, strip = out / ANIMATION_DIR / f"{name}.mp4", out / ANIMATION_DIR / f"{name}_strip.png"
+    argv = ["animate", "--root", str(data), "--subject", subject,
+            "--audio", str(layout.audio_speech(subject, sequence)), "-o", str(video), "--strip", str(strip)]
+    print(f"gsdata demo: {' '.join(['gsdata', *argv])}", file=sys.stderr, flush=True)
+    result, _ = run_command("animate", argv, logs)
+    found = {"subject": subject, "sequence": sequence, "held_out": held_out, "command": asdict(result)}
+    if result.status != "ok":
+        return {**found, "reason": f"gsdata animate {result.status}: {(result.tail or [''])[-1]}"}
+    return {**found, "video": str(video.relative_to(out)), "strip": str(strip.relative_to(out))}
+
+
+def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh: bool = False,
+         sets: tuple[str, ...] = (), subject: int = DEMO_SUBJECT) -> dict:
+    out = out.absolute()
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    recording, data = out / "recording", out / "data"
+    flow = flow_commands(out, cameras, sentences, seed, faults, subject, sets)
     results: list[CommandResult] = []
     metrics: dict = {}
     for name, argv, needs in flow:
@@ -140,7 +201,7 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
             results.append(CommandResult(name, ["gsdata", *argv], "skipped",
                                          tail=[f"{needs} does not exist (an earlier command did not make it)"]))
             continue
-        if name == "synth-rig" and recording_matches(out, cameras, sentences, seed, faults):
+        if name == "synth-rig" and recording_matches(out, cameras, sentences, seed, faults, subject):
             results.append(CommandResult(name, ["gsdata", *argv], "ok", tail=[f"reused {recording} (same settings; "
                                                                                "make demo FRESH=1 starts over)"]))
             print(f"gsdata demo: {results[-1].tail[0]}", file=sys.stderr, flush=True)
@@ -152,13 +213,16 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
             metrics = json.loads(stdout or "{}")
     pictures = sorted(str(p.relative_to(out)) for p in out.glob("preview/*.png"))
     pictures += sorted(str(p.relative_to(out)) for p in data.glob("reports/*/*.png")) if data.exists() else []
+    animation = animate_held_out(out, data, f"S{subject}", logs) if data.exists() else {
+        "reason": f"{data} does not exist"}
     html = None
     if data.exists():
         result, stdout = run_command("report", ["report", str(data)], logs)
         html = stdout.strip() if result.status == "ok" else None
     report = {"created": now_iso(), "out": str(out),
               "commands": [asdict(r) for r in results], "eval": metrics, "pictures": pictures,
-              "missing": [r.name for r in results if r.status in ("not built", "skipped")], "html": html}
+              "missing": [r.name for r in results if r.status in ("not built", "skipped")], "html": html,
+              "animation": animation}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(render_markdown(report))
     return report
@@ -180,10 +244,20 @@ def render_markdown(report: dict) -> str:
         lines += ["", "Not run (not built yet, or their input is missing): " + ", ".join(report["missing"])]
     if report.get("html"):
         lines += ["", f"The HTML report: [{report['html']}]({report['html']})"]
+    lines += ["", "## Speech animation", "", *_animation_lines(report.get("animation") or {})]
     if report["pictures"]:
         lines += ["", "## Pictures", ""]
         lines += [f"![{Path(p).stem}]({p})" for p in report["pictures"]]
     return "\n".join(lines) + "\n"
+
+
+def _animation_lines(animation: dict) -> list[str]:
+    if "video" not in animation:
+        return [f"No animation: {animation.get('reason', 'not attempted')}."]
+    who = f"{animation['subject']} {animation['sequence']}"
+    return [f"{who} ({animation['held_out']}), its recorded speech driving the speech model (`gsdata animate`):", "",
+            f"![{who} frame strip]({animation['strip']})", "",
+            f"[{who} video with its audio (mp4)]({animation['video']})"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -195,10 +269,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sentences", type=int, default=3, help="TIMIT sentences spoken (the paper's demo: 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the synthetic rig")
     p.add_argument("--faults", default="all", help="faults to inject ('all', 'none' or a list)")
+    p.add_argument("--subject", type=int, default=DEMO_SUBJECT,
+                   help="number of the subject filmed (S<n>; `make train SUBJECT=<n>` trains it)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="STEP.KEY=VALUE",
                    help="passed to `gsdata run all` (e.g. cheaper tracking for a quick check); repeatable")
     args = p.parse_args(argv)
-    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh, tuple(args.sets))
+    report = demo(args.out, args.cameras, args.sentences, args.seed, args.faults, args.fresh, tuple(args.sets),
+                  args.subject)
     ran = [c["name"] for c in report["commands"] if c["status"] == "ok"]
     failed = [c["name"] for c in report["commands"] if c["status"] == "failed"]
     print(f"gsdata demo: ran {', '.join(ran) or 'nothing'}; missing {', '.join(report['missing']) or 'nothing'}"

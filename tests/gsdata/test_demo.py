@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import DEMO_SUBJECT
 
 from synth.eval import EVALUATORS
 
@@ -29,12 +30,14 @@ def test_demo_runs_the_whole_chain_and_reports(demo_run):
     assert "reports/track/" in markdown
     assert "preview/cameras.png" in markdown and any(p.startswith("preview/mouth_") for p in report["pictures"])
     assert (out / "preview" / "cameras.png").exists()
+    # no speech model (see above), so no animation: the report says why
+    assert "train split is empty" in report["animation"]["reason"] and "## Speech animation" in markdown
 
 
 def test_the_demo_trains_an_avatar_that_learns(demo_run):
     """The fixture trains a few iterations (conftest.DEMO_AVATAR_ITERATIONS): the chain reaches the avatar,
     writes GaussianAvatars' files and the training lowers the loss."""
-    folder = demo_run / "data" / "training" / "S1" / "avatar"
+    folder = demo_run / "data" / "training" / DEMO_SUBJECT / "avatar"
     for name in ("point_cloud.ply", "flame_param.npz", "report.json", "heldout.png"):
         assert (folder / name).is_file(), name
     report = json.loads((folder / "report.json").read_text())

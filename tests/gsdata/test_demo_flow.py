@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import time
 from pathlib import Path
 
 import pytest
 
+from gsdata import demo, schema
 from gsdata.demo import recording_matches, run_command
+from gsdata.layout import Layout
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_a_command_streams_its_progress_and_keeps_it_in_the_log(toy_root, tmp_path: Path, capfd):
@@ -23,10 +28,11 @@ def test_a_command_streams_its_progress_and_keeps_it_in_the_log(toy_root, tmp_pa
 def test_the_recording_is_reused_only_with_the_same_settings(tmp_path: Path):
     (tmp_path / "recording").mkdir()
     (tmp_path / "synth-rig.json").write_text(json.dumps(
-        {"config": {"cameras": 3, "sentences": 1, "seed": 0, "faults": "all"}}))
+        {"config": {"cameras": 3, "sentences": 1, "seed": 0, "faults": "all", "first_subject": 4}}))
     assert recording_matches(tmp_path, 3, 1, 0, "all")
     assert not recording_matches(tmp_path, 4, 1, 0, "all")
     assert not recording_matches(tmp_path, 3, 1, 1, "all")
+    assert not recording_matches(tmp_path, 3, 1, 0, "all", subject=1)  # a recording of S1 is not the demo's S4
     (tmp_path / "synth-rig.json").write_text("{")
     assert not recording_matches(tmp_path, 3, 1, 0, "all")
 
@@ -34,8 +40,6 @@ def test_the_recording_is_reused_only_with_the_same_settings(tmp_path: Path):
 def test_a_stopped_demo_takes_its_command_and_the_command_children_with_it(tmp_path: Path, monkeypatch):
     """A demo killed by a test timeout or Ctrl-C must not leave `gsdata run` and its pool workers running."""
     import signal
-
-    from gsdata import demo
 
     fake = tmp_path / "gsdata"
     fake.write_text("#!/bin/sh\nsleep 300 &\necho $! > \"$1\"\nwait\n")
@@ -70,3 +74,58 @@ def _alive(pid: int) -> bool:
     except (FileNotFoundError, ProcessLookupError):
         return False
     return state != "Z"
+
+
+def test_the_demo_films_subject_4_which_make_train_subject_4_trains(tmp_path: Path):
+    synth = demo.flow_commands(tmp_path, 4, 3, 0, "all")[0][1]
+    assert synth[synth.index("--first-subject") + 1] == "4"
+    made = subprocess.run(["make", "-n", "train", "SUBJECT=4"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0 and "--subject S4" in made.stdout, made.stdout + made.stderr
+
+
+def test_the_animated_sentence_is_held_out_when_one_is():
+    splits = {"train": ["SA1", "SA2"], "val": ["SX9"], "test": ["SX3"], "excluded": []}
+    assert demo.held_out_sentence(splits) == ("SX3", "test split")
+    assert demo.held_out_sentence({**splits, "test": []}) == ("SX9", "val split")
+    excluded = {"train": ["SA1"], "val": [], "test": [], "excluded": [{"sequence": "SX4", "reason": "mismatch"}]}
+    assert demo.held_out_sentence(excluded) == ("SX4", "in no split: mismatch")
+    assert demo.held_out_sentence({"train": ["SA1"], "val": [], "test": [], "excluded": []}) == (
+        "SA1", "train split: every sentence trained the model, none is held out")
+    assert demo.held_out_sentence({"train": [], "val": [], "test": [], "excluded": []}) is None
+
+
+def _speech_report(layout: Layout, metrics: dict, warnings: list[str]) -> None:
+    schema.write(layout.report("speech", "S4"), "stage-report", {
+        "step": "speech", "item": {"subject": "S4", "sequence": None, "camera": None}, "code_version": "1",
+        "status": "warning" if warnings else "ok", "started": "2026-01-01T00:00:00+00:00", "duration_s": 1.0,
+        "metrics": metrics, "warnings": warnings, "pictures": []})
+
+
+def test_the_demo_report_says_why_there_is_no_animation(tmp_path: Path):
+    layout = Layout(tmp_path / "data")
+    logs = tmp_path / "logs"
+    assert "did not run or failed" in demo.animate_held_out(tmp_path, layout.root, "S4", logs)["reason"]
+    _speech_report(layout, {"trained": False}, ["splits.json: the train split is empty"])
+    why = demo.animate_held_out(tmp_path, layout.root, "S4", logs)
+    assert why == {"reason": "splits.json: the train split is empty"}
+    assert "No animation: splits.json: the train split is empty." in demo._animation_lines(why)
+
+
+def test_the_demo_animates_the_held_out_sentence_and_links_its_video_and_strip(tmp_path: Path, monkeypatch):
+    layout = Layout(tmp_path / "data")
+    _speech_report(layout, {"lve_train_mm": 3.0}, [])
+    layout.splits_file("S4").parent.mkdir(parents=True, exist_ok=True)
+    layout.splits_file("S4").write_text(json.dumps({"train": ["SA1"], "val": [], "test": ["SX3"], "excluded": []}))
+    calls = []
+
+    def animate(name, argv, logs, echo=True):
+        calls.append(argv)
+        return demo.CommandResult(name, ["gsdata", *argv], "ok"), ""
+
+    monkeypatch.setattr(demo, "run_command", animate)
+    animation = demo.animate_held_out(tmp_path, layout.root, "S4", tmp_path / "logs")
+    argv = calls[0]
+    assert argv[argv.index("--audio") + 1] == str(layout.audio_speech("S4", "SX3"))
+    assert animation["video"] == "animation/S4_SX3.mp4" and animation["strip"] == "animation/S4_SX3_strip.png"
+    lines = "\n".join(demo._animation_lines(animation))
+    assert "![S4 SX3 frame strip](animation/S4_SX3_strip.png)" in lines and "(animation/S4_SX3.mp4)" in lines

@@ -38,7 +38,8 @@ def virtual_view(centre: np.ndarray, n: int, orbit: bool) -> View:
     for a in az:
         eye = centre + VIEW_DISTANCE_M * np.array([np.sin(a), 0.0, np.cos(a)])
         z = (centre - eye) / np.linalg.norm(centre - eye)
-        x = np.cross(z, [0.0, -1.0, 0.0])
+        # OpenCV axes: x right, y down (world -y), z forward; x = y cross z keeps them right-handed
+        x = np.cross([0.0, -1.0, 0.0], z)
         x /= np.linalg.norm(x)
         y = np.cross(z, x)
         R = np.stack([x, y, z])
@@ -98,6 +99,13 @@ def shaded_frames(vertices: np.ndarray, faces: np.ndarray, view: View) -> list[n
         rgb = rgba[..., :3] * rgba[..., 3:] + (1 - rgba[..., 3:])
         out.append((rgb.clamp(0, 1).numpy() * 255).astype(np.uint8))
     return out
+
+
+def frame_strip(frames: list[np.ndarray], count: int = 6) -> np.ndarray:
+    """(H, count * W, 3) uint8: `count` frames spread evenly over the animation, side by side (fewer when it
+    is shorter), for a report."""
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int))
+    return np.concatenate([frames[i] for i in picks], axis=1)
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: float, audio: np.ndarray, rate: int) -> None:
