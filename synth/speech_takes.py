@@ -73,6 +73,9 @@ class SpeechTake:
     onsets: tuple[tuple[int, float], ...]
     """(index of the unit's first prompt token, true onset in seconds); empty when mismatched."""
     condition: Condition
+    pauses_before: tuple[float, ...] = ()
+    """Per onset: the silence before that unit in the speech, seconds (the lead-in for the
+    first, espeak's pause phones between words for the others)."""
 
 
 def _seed(*parts: object) -> int:
@@ -131,13 +134,16 @@ def spoken_text(prompt_text: str, mismatch: Mismatch, other_text: str) -> str:
     return prompt_text
 
 
-def _truth_onsets(prompt_text: str, units: tuple) -> tuple[tuple[int, float], ...]:
-    out, k = [], 0
+def _truth_onsets(prompt_text: str, units: tuple) -> tuple[tuple[int, float, float], ...]:
+    """(first token index, onset, silence before it) of each word unit; the first unit's
+    silence is counted from the start of the synthesised audio."""
+    out, k, end = [], 0, 0.0
     for unit in units:
         tokens = normalise_words(unit.word)
         if tokens:
-            out.append((k, unit.start_s))
+            out.append((k, unit.start_s, unit.start_s - end))
             k += len(tokens)
+            end = unit.end_s
     if k != len(normalise_words(prompt_text)):
         raise ValueError(f"espeak's word units of {prompt_text!r} do not cover its words")
     return tuple(out)
@@ -152,5 +158,7 @@ def make_take(prompt_text: str, condition: Condition, mismatch: Mismatch = "none
     lead, tail = int(round(condition.lead_s * rate)), int(round(condition.tail_s * rate))
     dry = np.concatenate([np.zeros(lead, np.float32), u.samples, np.zeros(tail, np.float32)])
     samples = degrade(dry, (lead, lead + u.samples.size), condition, _seed(said, condition))
-    onsets = () if mismatch != "none" else tuple((k, t + condition.lead_s) for k, t in _truth_onsets(said, u.words))
-    return SpeechTake(prompt_text, said, mismatch, samples, rate, onsets, condition)
+    truth = () if mismatch != "none" else _truth_onsets(said, u.words)
+    onsets = tuple((k, t + condition.lead_s) for k, t, _ in truth)
+    pauses = tuple(gap + (condition.lead_s if i == 0 else 0.0) for i, (_, _, gap) in enumerate(truth))
+    return SpeechTake(prompt_text, said, mismatch, samples, rate, onsets, condition, pauses)
