@@ -1,16 +1,25 @@
-"""Energy-based refinement of word onsets that follow a silence.
+"""Energy-based refinement of word onsets at a silence.
 
-An aligner's boundary between a silence and the next word is its least reliable one: the
-acoustic model's silence absorbs a soft nasal or a stop's onset (the word starts late), or
-the word absorbs a comma pause (it starts early), and pocketsphinx cannot start a word before
-its third frame nor DTW before the margin it was given. Where a word follows a pause (or is
-the first word), the silence between them is found in the short-time energy: frames below a
-threshold set between the take's noise floor and its speech level. The onset moves to the end
-of the silent run that overlaps the aligner's own pause most, if that run ends within the
-word's first part. A word that starts with a stop or an affricate starts with its closure,
-which is silent after a pause: its onset is put one closure before the burst, the closure
-lasting a fraction of the take's median phone duration (so it scales with the speaking rate). Words inside
-continuous speech keep the aligner's boundary.
+An aligner's boundary between a silence and the next word is its least reliable one, in two
+ways. The word absorbs the silence (a comma pause, or the lead-in): its onset lies inside the
+pause, early. Or the silence model absorbs the word's soft start (a vowel, a nasal): the
+aligner's pause holds the start of the word, which begins late. pocketsphinx cannot start a
+word before its third frame nor DTW before the margin it was given. Silence is found in the
+short-time energy: frames below a threshold set between the take's noise floor and its speech
+level.
+
+- Absorbed silence: a silent run inside the word's first part moves its onset to the run's end.
+  After an aligned pause (or for the first word) any run counts; inside continuous speech
+  only one longer than ``pause_phones`` phones (at the take's own rate), so a weak fricative
+  or a closure is not taken for a pause.
+- Late start: where the aligner put a pause before the word and the energy shows speech
+  running from inside that pause up to the onset, the onset moves back to the end of the
+  pause's last silent run longer than ``pause_phones`` phones.
+
+A word that starts with a stop or an affricate starts with its closure, which is silent after
+a pause: its onset is put one closure before the burst, the closure lasting a fraction of the
+take's median phone duration (so it scales with the speaking rate). Words inside continuous
+speech with no silence in their first part keep the aligner's boundary.
 """
 
 from __future__ import annotations
@@ -41,9 +50,13 @@ class OnsetConfig:
     """Farthest an onset may move, seconds."""
     closure_phones: float = 0.5
     """A word-initial stop's closure, in the take's median phone durations."""
-    absorbed_pause_s: float = 0.12
-    """A word with no aligned pause before it is refined only if a silence at least this long
-    starts at its onset (a pause the word absorbed; shorter ones are stop closures)."""
+    pause_phones: float = 1.5
+    """Inside continuous speech (no aligned pause before the word), the shortest silence that
+    counts as a pause the word absorbed, in the take's median phone durations (shorter ones
+    are closures or weak fricatives)."""
+    late_speech_s: float = 0.03
+    """Least speech between a silence inside the aligner's pause and the word's onset that
+    moves the onset back (three pocketsphinx frames), seconds."""
 
 
 def frame_energy_db(samples: np.ndarray, sample_rate: int) -> np.ndarray:
@@ -61,37 +74,53 @@ def _silent_runs(quiet: np.ndarray, min_frames: int) -> list[tuple[int, int]]:
 
 def refine_onsets(alignment: Alignment, samples: np.ndarray, sample_rate: int,
                   config: OnsetConfig = OnsetConfig()) -> Alignment:
-    """``alignment`` with the onsets of words after a silence moved to the silence's end."""
+    """``alignment`` with the onsets of words at a silence moved to the silence's end."""
     energy = frame_energy_db(samples, sample_rate)
     floor, speech = np.percentile(energy, 10), np.percentile(energy, 95)
     if speech - floor < 6.0:
         return alignment
-    runs = _silent_runs(energy < floor + config.level * (speech - floor), int(round(config.min_silence_s / HOP_S)))
+    found = _silent_runs(energy < floor + config.level * (speech - floor), int(round(config.min_silence_s / HOP_S)))
+    runs = [(float(a * HOP_S), float(b * HOP_S)) for a, b in found]
     words = list(alignment.words)
     counts = np.array([max(len(pronunciation(w.label)), 1) for w in words], np.float64)
-    closure_s = config.closure_phones * float(np.median([w.duration_s for w in words] / counts))
+    phone_s = float(np.median([w.duration_s for w in words] / counts))
     for k, w in enumerate(words):
         before = words[k - 1].end_s if k else 0.0
-        pause = (before, w.start_s + 2 * HOP_S)
-        best, overlap = None, 0.0
-        for a, b in runs:
-            start, end = float(a * HOP_S), float(b * HOP_S)
-            if end <= before or start >= w.start_s + config.reach_s:
-                continue
-            if k and w.start_s - before < HOP_S and (end - start < config.absorbed_pause_s or start > w.start_s):
-                continue
-            shared = min(end, pause[1]) - max(start, pause[0])
-            if shared > overlap:
-                best, overlap = end, shared
-                if pronunciation(w.label)[:1] and pronunciation(w.label)[0] in STOPS:
-                    best = max(start, end - closure_s)
-        limit = w.start_s + min(config.reach_s, 0.5 * w.duration_s)
-        if best is not None and before <= best <= limit and abs(best - w.start_s) <= config.reach_s:
-            words[k] = Interval(w.label, best, w.end_s, w.score)
-            if k:
-                prev = words[k - 1]
-                words[k - 1] = Interval(prev.label, prev.start_s, min(prev.end_s, best), prev.score)
+        paused = k == 0 or w.start_s - before >= HOP_S
+        shortest = config.min_silence_s if paused else config.pause_phones * phone_s
+        onset = _absorbed_silence_end(w, before, runs, shortest, config.reach_s)
+        if onset is None and paused and k:
+            onset = _late_start(w, before, runs, config.pause_phones * phone_s, config.late_speech_s)
+        if onset is None:
+            continue
+        start, end = onset
+        phones = pronunciation(w.label)
+        best = max(start, end - config.closure_phones * phone_s) if phones[:1] and phones[0] in STOPS else end
+        words[k] = Interval(w.label, max(best, before), w.end_s, w.score)
+        if k:
+            prev = words[k - 1]
+            words[k - 1] = Interval(prev.label, prev.start_s, min(prev.end_s, words[k].start_s), prev.score)
     return _moved(alignment, tuple(words))
+
+
+def _absorbed_silence_end(word: Interval, before: float, runs: list[tuple[float, float]], min_s: float,
+                          reach_s: float) -> tuple[float, float] | None:
+    """The last silent run (start, end) at least ``min_s`` long (counted after ``before``, the
+    previous word's end) that ends inside the word's first part, if any."""
+    limit = word.start_s + min(reach_s, 0.5 * word.duration_s)
+    inside = [(max(a, before), b) for a, b in runs if word.start_s < b <= limit and b - max(a, before) >= min_s]
+    return inside[-1] if inside else None
+
+
+def _late_start(word: Interval, before: float, runs: list[tuple[float, float]], min_s: float,
+                min_speech_s: float) -> tuple[float, float] | None:
+    """The last silent run at least ``min_s`` long inside the aligner's pause (``before`` to
+    the word's onset; shorter runs there are closures of the word's own stops), if speech
+    runs from its end up to the onset for at least ``min_speech_s``."""
+    inside = [(a, b) for a, b in runs if before < b <= word.start_s and b - max(a, before) >= min_s]
+    if not inside or word.start_s - inside[-1][1] < min_speech_s:
+        return None
+    return inside[-1]
 
 
 def _moved(alignment: Alignment, words: tuple[Interval, ...]) -> Alignment:

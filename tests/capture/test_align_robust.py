@@ -99,3 +99,17 @@ def test_dtw_first_word_after_a_short_lead_in() -> None:
     r = align_text(take.samples, take.sample_rate, prompt.text, AlignConfig(method="dtw"))
     errors = _errors_ms(take, r.alignment)
     assert abs(errors[0]) < 40 and np.median(np.abs(errors)) < 40
+
+
+@pytest.mark.parametrize("text, voice, rate, word", [
+    # The word after the comma absorbed the pause: its onset lay 140 ms inside the silence.
+    ("If Carol comes tomorrow, have her arrange for a meeting at two.", "en", 180, "have"),
+    # The aligner's pause swallowed the soft start of "it" (a vowel): onset 345 ms late.
+    ("In the long run, it pays to buy quality clothing.", "en+m7", 120, "it"),
+], ids=["absorbed-pause", "late-start"])
+def test_onset_after_a_comma_pause(text: str, voice: str, rate: int, word: str) -> None:
+    take = make_take(text, Condition(voice, rate, lead_s=0.05, tail_s=0.15))
+    r = align_text(take.samples, take.sample_rate, text, AlignConfig())
+    k = [w.label for w in r.alignment.words].index(word)
+    truth = dict(take.onsets)[k]
+    assert abs(r.alignment.words[k].start_s - truth) < 0.04, (r.alignment.words[k], truth)
