@@ -8,10 +8,10 @@ word before its third frame nor DTW before the margin it was given. Silence is f
 short-time energy: frames below a threshold set between the take's noise floor and its speech
 level.
 
-- Absorbed silence: a silent run inside the word's first part moves its onset to the run's end.
-  After an aligned pause (or for the first word) any run counts; inside continuous speech
-  only one longer than ``pause_phones`` phones (at the take's own rate), so a weak fricative
-  or a closure is not taken for a pause.
+- Absorbed silence: a silent run ending inside the word's first part moves its onset to the
+  run's end. After an aligned pause (or for the first word) the run that holds the onset;
+  inside continuous speech the longest one longer than ``pause_phones`` phones (at the take's
+  own rate), so a weak fricative or a closure is not taken for a pause.
 - Late start: where the aligner put a pause before the word and the energy shows speech
   running from inside that pause up to the onset, the onset moves back to the end of the
   pause's last silent run longer than ``pause_phones`` phones.
@@ -88,8 +88,8 @@ def refine_onsets(alignment: Alignment, samples: np.ndarray, sample_rate: int,
         before = words[k - 1].end_s if k else 0.0
         paused = k == 0 or w.start_s - before >= HOP_S
         shortest = config.min_silence_s if paused else config.pause_phones * phone_s
-        onset = _absorbed_silence_end(w, before, runs, shortest, config.reach_s)
-        if onset is None and paused and k:
+        onset = _absorbed_silence_end(w, before, runs, shortest, config.reach_s, paused)
+        if onset is None and paused:
             onset = _late_start(w, before, runs, config.pause_phones * phone_s, config.late_speech_s)
         if onset is None:
             continue
@@ -104,12 +104,15 @@ def refine_onsets(alignment: Alignment, samples: np.ndarray, sample_rate: int,
 
 
 def _absorbed_silence_end(word: Interval, before: float, runs: list[tuple[float, float]], min_s: float,
-                          reach_s: float) -> tuple[float, float] | None:
-    """The last silent run (start, end) at least ``min_s`` long (counted after ``before``, the
-    previous word's end) that ends inside the word's first part, if any."""
+                          reach_s: float, paused: bool) -> tuple[float, float] | None:
+    """The silent run (start, end), at least ``min_s`` long after ``before`` (the previous
+    word's end), that ends inside the word's first part: after a pause the one that holds the
+    onset (later runs there are the word's own closures), else the longest."""
     limit = word.start_s + min(reach_s, 0.5 * word.duration_s)
     inside = [(max(a, before), b) for a, b in runs if word.start_s < b <= limit and b - max(a, before) >= min_s]
-    return inside[-1] if inside else None
+    if paused:
+        inside = [(a, b) for a, b in inside if a <= word.start_s + 2 * HOP_S]
+    return max(inside, key=lambda r: r[1] - r[0]) if inside else None
 
 
 def _late_start(word: Interval, before: float, runs: list[tuple[float, float]], min_s: float,

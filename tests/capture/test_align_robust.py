@@ -113,3 +113,13 @@ def test_onset_after_a_comma_pause(text: str, voice: str, rate: int, word: str) 
     k = [w.label for w in r.alignment.words].index(word)
     truth = dict(take.onsets)[k]
     assert abs(r.alignment.words[k].start_s - truth) < 0.04, (r.alignment.words[k], truth)
+
+
+@pytest.mark.parametrize("pid, voice, rate, rate_hz", [("SX161", "en", 120, 48000), ("SX53", "en", 240, 16000)])
+def test_first_word_keeps_its_onset_before_its_own_closure(pid: str, voice: str, rate: int, rate_hz: int) -> None:
+    # "Nonprofit", "Bagpipes": a stop closure inside the first word is a silence too; the
+    # onset is the end of the lead-in, not of that closure (+260 ms, +113 ms seen).
+    prompt = prompt_by_id(pid)
+    take = make_take(prompt.text, Condition(voice, rate, lead_s=1.5, tail_s=0.6, sample_rate=rate_hz))
+    r = align_text(take.samples, take.sample_rate, prompt.text, AlignConfig())
+    assert abs(r.alignment.words[0].start_s - take.onsets[0][1]) < 0.04, (r.alignment.words[0], take.onsets[0])
