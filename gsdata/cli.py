@@ -13,7 +13,7 @@ from typing import Any
 
 from gsdata import __version__, console
 from gsdata.config import add_arguments, cli_overrides, load_file, resolve
-from gsdata.errors import ConfigError, GsdataError, NotBuiltError
+from gsdata.errors import ConfigError, GsdataError
 from gsdata.executors import ExecutorConfig
 from gsdata.registry import STAGES, Stage, StepGraph, load_stage, step_graph
 from gsdata.step import ItemFilter, Step
@@ -78,11 +78,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     wanted = sys.argv[1] if len(sys.argv) > 1 else None
     for e in STAGES:
-        if e.module is None:
-            p = sub.add_parser(e.name, help=f"{e.help} (not built yet)", description=f"{e.help}. Not built yet: "
-                               f"planned in the issue '{e.issue}'.")
-            p.set_defaults(handler=_not_built, stage_name=e.name)
-            continue
         if wanted not in (e.name, None, "-h", "--help"):
             # Import only the stage being invoked (others pull in heavy libraries).
             p = sub.add_parser(e.name, help=e.help)
@@ -133,14 +128,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.argv = ["gsdata", *argv]
     parser = build_parser()
     args, unknown = parser.parse_known_args(sys.argv[1:])
-    if unknown and getattr(args, "handler", None) is not _not_built:
+    if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     console.setup(-1 if getattr(args, "quiet", False) else getattr(args, "verbose", 0))
     try:
         return int(args.handler(args) or 0)
-    except NotBuiltError as exc:
-        console.fatal(str(exc))
-        return exc.exit_code
     except GsdataError as exc:
         console.fatal(str(exc))
         return exc.exit_code
@@ -254,11 +246,6 @@ def execute(args: argparse.Namespace, target: str, steps: list[Step], opts: Any,
     return 0 if summary.ok else 1
 
 
-def _not_built(args: argparse.Namespace) -> int:
-    load_stage(args.stage_name)  # raises NotBuiltError with the planned issue
-    return 2
-
-
 # -- commands -------------------------------------------------------------------------------------
 def _stage_command(args: argparse.Namespace) -> int:
     stage: Stage = load_stage(args.stage_name)
@@ -295,12 +282,6 @@ def _run(args: argparse.Namespace) -> int:
     plugins = _plugins(sources)
     graph = step_graph(plugins)
     steps = graph.resolve(args.target)
-    from gsdata.registry import missing_stages
-
-    if args.target == "all" and not args.quiet:
-        missing = [e.name for e in missing_stages() if e.name not in ("synth-rig", "ingest", "train", "release")]
-        if missing:
-            console.say(f"not built yet, so not part of 'all': {', '.join(missing)}")
     if not steps:
         console.summary(f"gsdata run {args.target}: no steps are built yet; nothing to run")
         return 0

@@ -10,7 +10,7 @@ The demo films subject 4 (the paper numbers its subjects 1-6), so `make train SU
 speech model is trained, `gsdata animate` drives it with the recorded speech of a sentence it did not train on.
 
 Each command runs as a user would run it, its progress lines streamed to the terminal and kept
-in OUT/logs/. A stage that is not built yet is recorded as missing and the flow goes on with what
+in OUT/logs/. A command whose input does not exist is recorded as skipped and the flow goes on with what
 can still run; the report (OUT/report.md and OUT/report.json) says which commands ran, what they
 printed last, and the eval metrics; `gsdata report` then writes OUT/data/reports/index.html.
 
@@ -36,7 +36,6 @@ from typing import IO
 from gsdata.dataset import now_iso
 from gsdata.layout import Layout
 
-NOT_BUILT = 2
 DEMO_SUBJECT = 4
 """The subject the demo films, numbered as the paper numbers its subjects: `make train SUBJECT=4` trains it."""
 ANIMATION_DIR = "animation"
@@ -50,7 +49,7 @@ class CommandResult:
     name: str
     argv: list[str]
     status: str
-    """'ok', 'failed', 'not built' or 'skipped' (its input does not exist)."""
+    """'ok', 'failed' or 'skipped' (its input does not exist)."""
     seconds: float = 0.0
     returncode: int | None = None
     tail: list[str] = field(default_factory=list)
@@ -109,8 +108,7 @@ def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) ->
             raise
     seconds = time.monotonic() - start
     stderr = "".join(err_lines)
-    not_built = returncode == NOT_BUILT and "not built yet" in stderr
-    status = "ok" if returncode == 0 else "not built" if not_built else "failed"
+    status = "ok" if returncode == 0 else "failed"
     tail = [line for line in stderr.strip().splitlines() if line.strip()][-5:]
     return CommandResult(name, ["gsdata", *argv], status, round(seconds, 2), returncode, tail), "".join(out_lines)
 
@@ -221,7 +219,7 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
         html = stdout.strip() if result.status == "ok" else None
     report = {"created": now_iso(), "out": str(out),
               "commands": [asdict(r) for r in results], "eval": metrics, "pictures": pictures,
-              "missing": [r.name for r in results if r.status in ("not built", "skipped")], "html": html,
+              "missing": [r.name for r in results if r.status == "skipped"], "html": html,
               "animation": animation}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out / "report.md").write_text(render_markdown(report))
@@ -241,7 +239,7 @@ def render_markdown(report: dict) -> str:
     else:
         lines.append("No stage could be evaluated yet.")
     if report["missing"]:
-        lines += ["", "Not run (not built yet, or their input is missing): " + ", ".join(report["missing"])]
+        lines += ["", "Not run (their input is missing): " + ", ".join(report["missing"])]
     if report.get("html"):
         lines += ["", f"The HTML report: [{report['html']}]({report['html']})"]
     lines += ["", "## Speech animation", "", *_animation_lines(report.get("animation") or {})]

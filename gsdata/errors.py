@@ -31,11 +31,5 @@ class RootLockedError(GsdataError):
     exit_code = 3
 
 
-class NotBuiltError(GsdataError):
-    """The stage exists in the CLI but has not been built yet."""
-
-    exit_code = 2
-
-
 class StepFailedError(GsdataError):
     """One or more step items failed during a run."""

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gsdata.errors import GsdataError, NotBuiltError
+from gsdata.errors import GsdataError
 from gsdata.step import Step
 
 
@@ -42,49 +42,40 @@ class Stage:
 
 @dataclass(frozen=True)
 class StageEntry:
-    """A stage as the CLI lists it; `module` is None until the stage is built."""
+    """A stage as the CLI lists it: its name, one-line help and the module holding its STAGE."""
 
     name: str
     help: str
-    module: str | None
-    issue: str
+    module: str
     steps: bool = True
     """The stage adds steps to the DAG; False for commands (synth-rig, eval, rig) that planning never imports."""
 
 
 STAGES: tuple[StageEntry, ...] = (
     StageEntry("synth-rig", "generate a synthetic miniature rig recording plus ground truth", "synth.command",
-               "Synthetic miniature rig", steps=False),
+               steps=False),
     StageEntry("ingest", "turn a rig recording into the dataset layout (sync, demosaic, colour)",
-               "capture.ingest.steps", "Capture: rig recording ingest with audio-video sync"),
-    StageEntry("calibrate", "ChArUco multi-camera calibration with bundle adjustment", "capture.calibration.steps",
-               "Calibration"),
-    StageEntry("align", "align TIMIT prompts to the audio at word and phone level", "capture.align.steps",
-               "TIMIT alignment, trimming, sentence splitting and dataset splits"),
-    StageEntry("matte", "alpha mattes from background plates", "tracking.matting.steps", "Matting and landmarks"),
-    StageEntry("landmarks", "68-point landmarks per view, triangulated to 3D", "tracking.landmarks.steps",
-               "Matting and landmarks"),
-    StageEntry("track", "multi-view FLAME fitting with GaussianAvatars export", "tracking.fitting.steps",
-               "FLAME tracking"),
-    StageEntry("split", "avatar / train / val / test splits", "capture.split.steps",
-               "TIMIT alignment, trimming, sentence splitting and dataset splits"),
+               "capture.ingest.steps"),
+    StageEntry("calibrate", "ChArUco multi-camera calibration with bundle adjustment", "capture.calibration.steps"),
+    StageEntry("align", "align TIMIT prompts to the audio at word and phone level", "capture.align.steps"),
+    StageEntry("matte", "alpha mattes from background plates", "tracking.matting.steps"),
+    StageEntry("landmarks", "68-point landmarks per view, triangulated to 3D", "tracking.landmarks.steps"),
+    StageEntry("track", "multi-view FLAME fitting with GaussianAvatars export", "tracking.fitting.steps"),
+    StageEntry("split", "avatar / train / val / test splits", "capture.split.steps"),
     StageEntry("render-splats", "render a Gaussian PLY from one calibrated camera (debug picture)",
-               "training.splat.command", "Differentiable Gaussian splatting renderer", steps=False),
-    StageEntry("train", "train the Gaussian avatar and the speech model", "training.steps",
-               "Gaussian avatar (paper Sec. 4.1) / Speech model (paper Sec. 4.2)"),
+               "training.splat.command", steps=False),
+    StageEntry("train", "train the Gaussian avatar and the speech model", "training.steps"),
     StageEntry("animate", "drive a subject's speech model with an audio file: meshes and a video",
-               "training.speech.command", "Speech model (paper Sec. 4.2)", steps=False),
+               "training.speech.command", steps=False),
     StageEntry("release", "package a versioned release with checksums and a datasheet; verify; extract",
-               "gsdata.release.command",
-               "Dataset release"),
+               "gsdata.release.command"),
     StageEntry("eval", "judge stages against a synthetic rig's ground truth (the only reader of it)",
-               "synth.eval.command", "Synthetic miniature rig", steps=False),
-    StageEntry("rig", "the capture rig itself: list connected cameras against rig.json", "capture.probe",
-               "Capture: USB3 Vision probe", steps=False),
+               "synth.eval.command", steps=False),
+    StageEntry("rig", "the capture rig itself: list connected cameras against rig.json", "capture.probe", steps=False),
     StageEntry("report", "static HTML report of a root: DAG status, stage metrics, pictures", "gsdata.report.command",
-               "See the dataset: an HTML report per root and a web 3D viewer", steps=False),
+               steps=False),
     StageEntry("view", "local web 3D viewer (viser): cameras, landmarks, tracked mesh, splats", "gsdata.view.command",
-               "See the dataset: an HTML report per root and a web 3D viewer", steps=False),
+               steps=False),
 )
 
 
@@ -96,10 +87,8 @@ def entry(name: str) -> StageEntry:
 
 
 def load_stage(name: str) -> Stage:
-    """Import a built stage; a stage not built yet raises NotBuiltError."""
+    """Import a stage's module and return its STAGE."""
     e = entry(name)
-    if e.module is None:
-        raise NotBuiltError(f"gsdata {name}: not built yet (planned in the issue '{e.issue}')")
     stage = importlib.import_module(e.module).STAGE
     if not isinstance(stage, Stage):
         raise TypeError(f"{e.module}.STAGE is not a gsdata Stage")
@@ -107,11 +96,7 @@ def load_stage(name: str) -> Stage:
 
 
 def built_stages() -> list[Stage]:
-    return [load_stage(e.name) for e in STAGES if e.module is not None]
-
-
-def missing_stages() -> list[StageEntry]:
-    return [e for e in STAGES if e.module is None]
+    return [load_stage(e.name) for e in STAGES]
 
 
 def plugin_modules(extra: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -177,11 +162,7 @@ class StepGraph:
         names = [n for n, owner in self.owner.items() if owner == target] or ([target] if target in self.steps else [])
         if not names:
             known = ", ".join(["all", *sorted(self.steps)])
-            try:
-                e = entry(target)
-            except GsdataError:
-                raise GsdataError(f"unknown target {target!r}; known: {known}") from None
-            raise NotBuiltError(f"target {target!r}: stage not built yet (planned in the issue '{e.issue}')")
+            raise GsdataError(f"unknown target {target!r}; known: {known}")
         wanted: list[str] = []
         for n in names:
             wanted += self.upstream(n)

@@ -9,7 +9,7 @@ from conftest import run_cli
 
 from gsdata.config import config_fields
 from gsdata.executors import ExecutorConfig
-from gsdata.registry import STAGES, built_stages, missing_stages
+from gsdata.registry import STAGES, built_stages
 
 COMMANDS = [e.name for e in STAGES] + ["run", "status", "validate", "clean", "eval"]
 
@@ -28,13 +28,6 @@ def test_every_command_has_help(name):
     assert f"gsdata {name}" in out
 
 
-@pytest.mark.parametrize("entry", missing_stages(), ids=lambda e: e.name)
-def test_unbuilt_stage_says_so_and_exits_2(entry, tmp_path):
-    rc, out, err = run_cli(entry.name, "--root", str(tmp_path))
-    assert rc == 2
-    assert f"gsdata {entry.name}: not built yet" in err and entry.issue in " ".join(err.split())
-
-
 def test_every_config_field_is_documented():
     configs = [ExecutorConfig] + [s.config for s in built_stages()]
     for cls in configs:
@@ -43,9 +36,8 @@ def test_every_config_field_is_documented():
 
 
 def test_run_all_on_an_empty_root_runs_what_needs_no_recording(tmp_path, monkeypatch):
-    """Every DAG stage is built now: `run all` names no missing stage, and on a root without subjects only
-    the subject-free step (the head model tracking fits) has work; with no FLAME folder configured it fails
-    saying where to configure one."""
+    """On a root without subjects only the subject-free step (the head model tracking fits) has work; with no
+    FLAME folder configured it fails saying where to configure one."""
     monkeypatch.delenv("GSDATA_PLUGINS", raising=False)
     monkeypatch.delenv("GSDATA_FLAME_DIR", raising=False)
     from gsdata.dataset import init_root
@@ -53,7 +45,7 @@ def test_run_all_on_an_empty_root_runs_what_needs_no_recording(tmp_path, monkeyp
     init_root(tmp_path / "root")
     rc, out, err = run_cli("run", "all", "--root", str(tmp_path / "root"))
     assert rc == 1, err
-    assert "not built yet" not in err and "flame-model: 1 item(s) to run" in err
+    assert "flame-model: 1 item(s) to run" in err
     assert "no FLAME folder configured" in err and "GSDATA_FLAME_DIR" in err
     assert not (tmp_path / "root" / "models" / "flame" / "model.json").exists()
 
