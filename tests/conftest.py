@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -113,6 +114,31 @@ min of a loaded machine at track-subject, so the limit leaves room)."""
 SHARED_FIXTURE_GROUPS = {"demo_run": "demo", "ci_root": "ci-rig", "ci_rig": "ci-rig", "slurm_cluster": "slurm"}
 """Session fixtures that are expensive to build: with `pytest -n N --dist loadgroup` (make test), every test
 using one runs on the same worker, so each is built once per run, not once per worker."""
+
+
+MACHINE_CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+"""The cores this test process started with, before pytest_configure pins an xdist worker to its share."""
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Each xdist worker (and every gsdata process it starts, which inherits the affinity) runs on its own share
+    of the cores. Unpinned, each worker's gsdata sized its torch / OpenCV / numba thread pools for the whole
+    machine while the other worker did the same: 2 workers x 2 threads on 2 cores, and spinning OpenMP threads
+    then slowed tracking several times over (a demo fixture's track-subject took 35 min against 5.4 alone)."""
+    worker, count = os.environ.get("PYTEST_XDIST_WORKER"), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if worker and count > 1 and len(MACHINE_CORES) >= count:
+        os.sched_setaffinity(0, MACHINE_CORES[int(worker.removeprefix("gw")) % count::count])
+
+
+@pytest.fixture
+def all_cores():
+    """For a test about sharing the machine's cores: the worker's pin widened to every core for its duration."""
+    if not MACHINE_CORES:
+        pytest.skip("no CPU affinity on this platform")
+    pinned = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, MACHINE_CORES)
+    yield len(MACHINE_CORES)
+    os.sched_setaffinity(0, pinned)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -35,7 +35,7 @@ def _cores_by_item(layout) -> dict[str, int]:
     return {label: m["cores"] for label, m in _item_metrics(layout, "toy-frames").items()}
 
 
-def test_items_share_the_cores_of_the_machine(toy_root):
+def test_items_share_the_cores_of_the_machine(toy_root, all_cores):
     import os
 
     available = len(os.sched_getaffinity(0))
@@ -56,7 +56,7 @@ def test_items_share_the_cores_of_the_machine(toy_root):
     assert after == {label: m["cores"] for label, m in items.items() if label != "S1__SEQ1__cam0"}
 
 
-def test_items_of_different_steps_running_together_share_the_cores(toy_root, monkeypatch):
+def test_items_of_different_steps_running_together_share_the_cores(toy_root, monkeypatch, all_cores):
     """toy-census and toy-frames do not depend on each other, so their items run side by side: at no moment
     may the items running ask for more cores than the machine has (or than --jobs, where that is more)."""
     import os
