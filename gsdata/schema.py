@@ -31,6 +31,7 @@ KINDS = (
     "tracking-manifest",
     "splits",
     "stage-report",
+    "eval-report",
     "release-manifest",
     "consent",
     "run",

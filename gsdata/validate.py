@@ -15,6 +15,8 @@ def expected_kind(rel: str) -> str | None:
     """The schema kind the layout puts at a root-relative path, or None if it names none."""
     parts = rel.split("/")
     name = parts[-1]
+    if parts[0] == "reports" and len(parts) == 3 and parts[1] == "eval":
+        return "eval-report"
     if parts[0] == "reports":
         return "calibration-report" if name.endswith(".calibration.json") else "stage-report"
     if rel == "dataset.json":

@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from gsdata.atomic import write_text
+from gsdata import schema
 from gsdata.layout import Layout
 
 Cell = str | float | int | bool | None
@@ -61,12 +61,12 @@ def as_evaluation(result: dict | Evaluation) -> Evaluation:
 
 
 def write_report(layout: Layout, stage: str, evaluation: Evaluation, metrics: dict[str, Cell]) -> Path:
-    """reports/eval/<stage>.json with the (JSON-safe) ``metrics``, the details and the tables."""
+    """reports/eval/<stage>.json (schema eval-report) with the (JSON-safe) ``metrics``, the details and the tables."""
     path = layout.eval_report(stage)
     doc = {"stage": stage, "metrics": metrics, "details": evaluation.details,
            "tables": [{**asdict(t), "text": t.text()} for t in evaluation.tables]}
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_text(path, json.dumps(_json_safe(doc), indent=2, default=str, allow_nan=False) + "\n")
+    schema.write(path, "eval-report", json.loads(json.dumps(_json_safe(doc), default=str, allow_nan=False)))
     return path
 
 

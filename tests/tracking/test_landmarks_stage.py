@@ -146,7 +146,7 @@ def test_each_tracking_step_is_keyed_by_the_config_groups_it_reads() -> None:
     base = TrackConfig()
     changed = {"model.teeth": False, "sequence.frame_steps": 5, "export.val_camera": "cam1", "photo_rounds": 2}
     expect = {"flame-model": {"model.teeth"}, "track-subject": {"photo_rounds"},
-              "track-canonical": {"model.teeth"},
+              "track-canonical": {"model.teeth"}, "track-supplied": {"model.teeth"},
               "track": {"photo_rounds", "sequence.frame_steps"}, "track-export": {"export.val_camera"}}
     for step in STEPS:
         keyed = {f for f, v in changed.items() if step.key_params(to_mapping(base, cached_only=True))
