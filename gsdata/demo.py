@@ -33,7 +33,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO
 
+from gsdata import schema
 from gsdata.dataset import now_iso
+from gsdata.errors import SchemaError
 from gsdata.layout import Layout
 
 DEMO_SUBJECT = 4
@@ -160,13 +162,13 @@ def animate_held_out(out: Path, data: Path, subject: str, logs: Path) -> dict:
     if not report.is_file():
         return {"reason": f"no speech model of {subject}: the speech step did not run or failed "
                           f"(`gsdata status speech --failed --root {data}`)"}
-    speech = json.loads(report.read_text())
-    if speech.get("metrics", {}).get("trained") is False:
-        return {"reason": "; ".join(speech.get("warnings") or [f"no speech model of {subject} was trained"])}
     try:
-        splits = json.loads(layout.splits_file(subject).read_text())
-    except (OSError, ValueError) as exc:
-        return {"reason": f"{layout.splits_file(subject)}: unreadable ({exc})"}
+        speech = schema.read(report, "stage-report")
+        if speech["metrics"].get("trained") is False:
+            return {"reason": "; ".join(speech.get("warnings") or [f"no speech model of {subject} was trained"])}
+        splits = schema.read(layout.splits_file(subject), "splits")
+    except SchemaError as exc:
+        return {"reason": str(exc)}
     picked = held_out_sentence(splits)
     if picked is None:
         return {"reason": f"{layout.splits_file(subject)} lists no sequence"}

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from gsdata import console
+from gsdata.executors.base import available_cores
 from gsdata.layout import Layout
 from gsdata.step import ItemFilter
 from synth.eval.ablation import AblateOptions, Ablation
@@ -142,8 +142,8 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: AblateOptions | 
     for subject in subjects:
         model, config, folder = _trained(layout, subject)
         rows.append(judge(model, config, folder))
-        if ablate is not None and subject == subjects[0]:
-            first = config, folder
+        if len(rows) == 1:
+            first = config, folder  # the ablation rows retrain on the first subject
     metrics = {k: float(np.nanmean(v)) if not np.isnan(v).all() else float("nan")
                for k, v in ((k, np.array([r[k] for r in rows])) for k in rows[0])}
     details["subjects"] = subjects
@@ -159,15 +159,10 @@ def _train_row(layout: Layout, subject: str, ablation: Ablation, config, folder)
     """The row's avatar, trained (or resumed, or reused when done) in its scratch folder."""
     import torch
 
-    from training.avatar.dataset import held_out_split
-    from training.avatar.head import AvatarHead
     from training.avatar.outputs import write_json
-    from training.avatar.train import train_avatar
+    from training.avatar.run import fit
 
     scratch = layout.ablation_dir(subject, "avatar", ablation.name)
-    head = AvatarHead.from_dir(layout.flame_model_dir, config.teeth_subdivision)
-    head.check(folder.flame, folder.root)
-    train_views, _ = held_out_split(folder, config.val_camera)
     step = max(1, config.iterations // 10)
 
     def progress(it: int, total: int, loss: float, value: float, n: int) -> None:
@@ -177,8 +172,8 @@ def _train_row(layout: Layout, subject: str, ablation: Ablation, config, folder)
 
     torch_threads = torch.get_num_threads()
     try:
-        result = train_avatar(folder, head, train_views, config, scratch, progress,
-                              threads=config.threads or len(os.sched_getaffinity(0)))
+        result, *_ = fit(folder, layout.flame_model_dir, config, scratch, progress,
+                         threads=config.threads or available_cores())
     finally:
         torch.set_num_threads(torch_threads)  # training pins torch to one thread; LPIPS scoring wants them all
     result.model.save(scratch / "avatar.pt")

@@ -115,7 +115,8 @@ def test_the_demo_animates_the_held_out_sentence_and_links_its_video_and_strip(t
     layout = Layout(tmp_path / "data")
     _speech_report(layout, {"lve_train_mm": 3.0}, [])
     layout.splits_file("S4").parent.mkdir(parents=True, exist_ok=True)
-    layout.splits_file("S4").write_text(json.dumps({"train": ["SA1"], "val": [], "test": ["SX3"], "excluded": []}))
+    schema.write(layout.splits_file("S4"), "splits", {"subject": "S4", "seed": 0, "avatar": [], "train": ["SA1"],
+                                                      "val": [], "test": ["SX3"], "excluded": []})
     calls = []
 
     def animate(name, argv, logs, echo=True):

@@ -8,11 +8,11 @@ import logging
 import math
 from pathlib import Path
 
-from training.avatar.dataset import held_out_split, read_avatar_folder
+from training.avatar.dataset import AvatarFolder, AvatarView, held_out_split, read_avatar_folder
 from training.avatar.evaluate import score_views
 from training.avatar.head import AvatarHead
 from training.avatar.outputs import curves_picture, heldout_picture, orbit_video, write_json, write_model_files
-from training.avatar.train import Frames, Progress, train_avatar
+from training.avatar.train import Frames, Progress, TrainResult, train_avatar
 from training.config import AvatarConfig
 
 log = logging.getLogger(__name__)
@@ -23,15 +23,24 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def fit(folder: AvatarFolder, flame_dir: Path, config: AvatarConfig, checkpoint_dir: Path,
+        progress: Progress | None = None, threads: int = 1
+        ) -> tuple[TrainResult, AvatarHead, tuple[AvatarView, ...], tuple[AvatarView, ...]]:
+    """Train (or resume) on ``folder``'s views but the held-out camera's, with the head model in ``flame_dir``:
+    (the result, the head, the train views, the held-out views)."""
+    head = AvatarHead.from_dir(flame_dir, config.teeth_subdivision)
+    head.check(folder.flame, folder.root)
+    train_views, held_out = held_out_split(folder, config.val_camera)
+    result = train_avatar(folder, head, train_views, config, checkpoint_dir, progress, threads=threads)
+    return result, head, train_views, held_out
+
+
 def train_and_write(export: Path, flame_dir: Path, config: AvatarConfig, out: Path, checkpoint_dir: Path,
                     progress: Progress | None = None, threads: int = 1) -> tuple[dict, list[str]]:
     """Train on ``export`` with the head model in ``flame_dir``; write the outputs into ``out``. Returns the
     report's metrics and warnings."""
     folder = read_avatar_folder(export)
-    head = AvatarHead.from_dir(flame_dir, config.teeth_subdivision)
-    head.check(folder.flame, export)
-    train_views, held_out = held_out_split(folder, config.val_camera)
-    result = train_avatar(folder, head, train_views, config, checkpoint_dir, progress, threads=threads)
+    result, head, train_views, held_out = fit(folder, flame_dir, config, checkpoint_dir, progress, threads)
     frames = Frames(folder, head, config.downscale)
     backend, splat = config.backend, config.splat
     val = score_views(result.model, frames, held_out, backend, splat)
