@@ -260,6 +260,11 @@ class Layout:
         stem = "__".join(parts) if parts else "all"
         return self._path("reports", check_id("step", step), f"{stem}{suffix}")
 
+    @property
+    def eval_reports_dir(self) -> Path:
+        """Where `gsdata eval` writes one report per stage it evaluated."""
+        return self.reports_dir / "eval"
+
     def eval_report(self, stage: str) -> Path:
         """What `gsdata eval` found for one stage: metrics, details and tables (not a stage report)."""
         return self._path("reports", "eval", f"{check_id('stage', stage)}.json")

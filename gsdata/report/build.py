@@ -1,4 +1,5 @@
-"""Build the report: the index page (DAG status, per-step metric tables, subject links), one page
+"""Build the report: the index page (DAG status, per-step metric tables, `gsdata eval`'s metrics and tables,
+subject links), one page
 per subject (its calibration, subject-level steps, sequences) and one per sequence (sync, words
 with audio, mattes, landmarks, tracking overlays and QA, every picture its steps drew)."""
 
@@ -15,7 +16,7 @@ from gsdata.layout import Layout
 from gsdata.report import html as H
 from gsdata.report.assets import Assets
 from gsdata.report.config import ReportConfig
-from gsdata.report.records import StageReport, Unreadable, stage_reports
+from gsdata.report.records import EvalReport, StageReport, Unreadable, eval_reports, stage_reports
 from gsdata.report.sections import ReportSummary, pictures, step_tables
 from gsdata.report.sequence import sequence_page
 from gsdata.status import STATES, StatusTable
@@ -30,6 +31,8 @@ def build_report(layout: Layout, config: ReportConfig, out: Path, status: Status
     folder = out.parent / f"{out.stem}_files"
     assets = Assets(folder, config.thumb_px)
     reports, unreadable = stage_reports(layout)
+    evaluations, bad_evaluations = eval_reports(layout)
+    unreadable = unreadable + bad_evaluations
     summary = ReportSummary(out)
     by_subject: dict[str, list[StageReport]] = defaultdict(list)
     for r in reports:
@@ -39,7 +42,8 @@ def build_report(layout: Layout, config: ReportConfig, out: Path, status: Status
     for s in subjects:
         _write(folder / page_name(s), _subject_page(layout, s, by_subject[s], assets, config, summary), summary)
     rel = os.path.relpath(folder, out.parent)
-    _write(out, _index_page(layout, reports, unreadable, status, subjects, rel, assets, config, summary), summary)
+    _write(out, _index_page(layout, reports, evaluations, unreadable, status, subjects, rel, assets, config,
+                            summary), summary)
     return summary
 
 
@@ -67,8 +71,20 @@ def _status_html(status: StatusTable | None) -> list[str]:
     return body
 
 
-def _index_page(layout: Layout, reports: list[StageReport], unreadable: list[Unreadable], status: StatusTable | None,
-                subjects: list[str], rel: str, assets: Assets, config: ReportConfig, summary: ReportSummary) -> str:
+def _eval_html(evaluations: list[EvalReport]) -> list[str]:
+    if not evaluations:
+        return []
+    body = ["<h2>Evaluation against the ground truth</h2>",
+            "<p class=\"note\">What <code>gsdata eval</code> measured (reports/eval/): on a synthetic rig, each stage "
+            "against the rig's ground truth; the avatar against the captured frames.</p>"]
+    for e in evaluations:
+        body += [f"<h3 id=\"eval-{H.esc(e.stage)}\">eval {H.esc(e.stage)}</h3>", H.eval_tables(e)]
+    return body
+
+
+def _index_page(layout: Layout, reports: list[StageReport], evaluations: list[EvalReport],
+                unreadable: list[Unreadable], status: StatusTable | None, subjects: list[str], rel: str,
+                assets: Assets, config: ReportConfig, summary: ReportSummary) -> str:
     body = [f"<h1>gsdata report: {H.esc(layout.root.name)}</h1>",
             f"<p class=\"note\">Root <code>{H.esc(layout.root)}</code>, written {H.esc(now_iso())} by "
             "<code>gsdata report</code> from the stage reports under reports/.</p>"]
@@ -84,6 +100,7 @@ def _index_page(layout: Layout, reports: list[StageReport], unreadable: list[Unr
                             lambda r: f"{rel}/{page_name(r.subject, r.sequence)}" if r.subject else None)
     else:
         body.append("<p class=\"note\">No stage has written a report yet.</p>")
+    body += _eval_html(evaluations)
     figures = [H.Figure(f"{rel}/{f.thumb}", f"{rel}/{f.full}", f.caption, f.video)
                for f in pictures([r for r in reports if not r.subject], layout, assets, summary)]
     if figures:

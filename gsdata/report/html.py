@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from gsdata.records.alignment import Word
-from gsdata.report.records import StageReport
+from gsdata.report.records import EvalReport, StageReport
 
 CSS = """
 body{font:14px/1.4 system-ui,sans-serif;margin:1.5em auto;max-width:1200px;padding:0 1em;color:#222}
@@ -84,6 +84,18 @@ def metric_table(reports: list[StageReport], max_rows: int, link: Callable[[Stag
     if len(reports) > max_rows:
         out += f"<p class=\"note\">{len(reports) - max_rows} more items not shown (max_rows = {max_rows}).</p>"
     return out
+
+
+def eval_tables(report: EvalReport) -> str:
+    """One `gsdata eval` stage: its metrics as name / value rows (a cell carries its raw value in data-value),
+    then each table it printed (the ablations), as printed."""
+    rows = [[esc(k), f"<td data-metric=\"{esc(k)}\" data-value=\"{esc(v)}\">{esc(format_value(v))}</td>"]
+            for k, v in report.metrics.items()]
+    out = [table(["metric", "value"], rows)]
+    for t in report.tables:
+        out += [f"<h4>{esc(t.title)}</h4>",
+                table([esc(c) for c in t.columns], [[esc(format_value(v)) for v in r] for r in t.rows])]
+    return "".join(out)
 
 
 def warnings_list(reports: list[StageReport], limit: int = 50) -> str:

@@ -107,6 +107,9 @@ def test_report_of_the_demo_root(demo_run: Path, tmp_path: Path):
         assert cells[(step, item, name)] == reported(root, step, item, name), (step, name)
     made = {p.name for p in (index.parent / "index_files" / "full").iterdir()}
     assert {f"{S}__SA1__{name}.png" for name in ("sync", "words", "mattes", "landmarks", "qa")} <= made, made
+    for stage, name in (("track", "vertex_err_mm_mean"), ("calibration", "reproj_rms_px")):  # gsdata eval's numbers
+        doc = json.loads(Layout(root).eval_report(stage).read_text())
+        assert cells[(f"eval {stage}", name, name)] == str(doc["metrics"][name]), (stage, name)
 
 
 def test_a_broken_stage_report_is_named_and_the_rest_is_written(tmp_path: Path):
@@ -125,6 +128,21 @@ def test_a_broken_stage_report_is_named_and_the_rest_is_written(tmp_path: Path):
     assert "12345" in text and str(bad) in text and "Unreadable reports" in text
     assert any("gone.png does not exist" in p for p in summary.problems)
     assert (summary.index.parent / "index_files" / "S1.html").is_file()
+
+
+def test_gsdata_eval_reports_are_shown_with_their_tables_and_a_broken_one_is_named(tmp_path: Path):
+    layout: Layout = init_root(tmp_path / "root")
+    layout.eval_reports_dir.mkdir(parents=True)
+    layout.eval_report("avatar").write_text(json.dumps({
+        "schema": "gsdata/eval-report@1", "stage": "avatar", "metrics": {"psnr_val": 31.25, "n_gaussians": 24000},
+        "details": {}, "tables": [{"title": "Table 2 ablation", "columns": ["row", "psnr_val"],
+                                   "rows": [["full", 31.25], ["w/o colour MLP", 30.5]], "text": "..."}]}))
+    layout.eval_report("track").write_text('{"schema": "gsdata/eval-report@1", "stage": "track"}')
+    text = build_report(layout, ReportConfig(), layout.reports_dir / "index.html", None).index.read_text()
+    assert "eval avatar" in text and 'data-metric="psnr_val" data-value="31.25"' in text
+    assert "Table 2 ablation" in text and "w/o colour MLP" in text and "30.5" in text
+    assert str(layout.eval_report("track")) in text and "Unreadable reports" in text  # named, the rest shown
+    assert "No stage has written a report yet" in text  # an eval report is not a stage report
 
 
 def test_the_matte_sheet_keeps_the_foreground_and_tints_the_background(tmp_path: Path):
