@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.ingest.source import source_of
+from capture.ingest.source import source_of, tracking_supplied
+from gsdata.errors import GsdataError
 from gsdata.geometry.camera import pyramid_intrinsics
 from gsdata.layout import Layout
 from gsdata.media.image import read_alpha
@@ -82,9 +83,15 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
     layer = FlameLayer(model.assets)
     face = model.region("face")
     vert_err, jaw_err, expr_sq, lmk_px, ious, fit_acc, true_acc = [], [], [], [], [], [], []
+    supplied, fitted = [], []
     for subject in layout.subjects():
         if (flt.subjects and subject not in flt.subjects) or not layout.ingest_source(subject).exists():
             continue
+        if tracking_supplied(layout, subject):
+            # The speech rig's tracking is the truth itself: scored against it, it would be perfect by construction.
+            supplied.append(subject)
+            continue
+        fitted.append(subject)
         calibrated = read_cameras_json(layout.cameras_file(subject))
         R, t, _ = world_alignment(calibrated, true_cams)
         for take in source_of(layout, subject).takes_of("sequence"):
@@ -128,6 +135,11 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter) -> dict[str, float]:
                 vis = visible[ci, frames]
                 lmk_px.append(np.linalg.norm(proj - t2d[ci, frames], axis=-1)[vis])
                 ious += _silhouette_iou(verts, model.assets.f, cam, truth, take.take, serial, frames)
+
+    if supplied and not fitted:
+        raise GsdataError(f"{layout.root}: the tracking of {', '.join(supplied)} came with the recording (source "
+                          f"synthetic-ground-truth, the speech rig): no step fitted it, so there is no tracking to "
+                          f"score against the ground truth")
 
     def mean(parts: list[np.ndarray]) -> float:
         values = np.concatenate(parts) if parts else np.zeros(0)

@@ -112,6 +112,9 @@ def test_run_all_writes_the_performance_as_tracking_and_trains_the_speech_model(
     assert rc == 0 and not any(json.loads(out).values()), out
     rc, _, err = run_cli("release", "--root", str(root), "--version", "v1")
     assert rc != 0 and "synthetic-ground-truth" in err and "never released" in err, err
+    # the track evaluator refuses to score the supplied tracking against itself (the truth it was copied from)
+    rc, out, err = run_cli("eval", "--root", str(root), "--gt", str(speech_rig / "ground_truth"), "--stage", "track")
+    assert rc != 0 and "came with the recording" in err and "track.vertex_err_mm_mean" not in out, (out, err)
 
 
 def test_a_supplied_tracking_that_does_not_cover_the_sequence_is_named(speech_rig: Path, tmp_path: Path, flame_env):
