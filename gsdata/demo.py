@@ -1,8 +1,8 @@
 """`make demo`: the canonical flow on the synthetic rig, ending in a report.
 
-    gsdata synth-rig OUT --cameras 8 --sentences 3 --seed 0 --faults all --first-subject 4
-    gsdata ingest OUT/recording --root OUT/data
-    gsdata run all --root OUT/data
+    gsdata synth-rig OUT --cameras 4 --sentences 3 --seed 0 --faults all --first-subject 4
+    gsdata ingest OUT/recording --root OUT/data --keep-going
+    gsdata run all --root OUT/data --keep-going --set flame-model.model.flame_dir=OUT/flame
     gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
     gsdata animate --root OUT/data --subject S4 --audio SPEECH.wav -o OUT/animation/S4_SEQ.mp4 --strip ...
 
@@ -265,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (reused: fresh steps are skipped)")
     p.add_argument("--fresh", action="store_true", help="delete the output folder first and start over")
-    p.add_argument("--cameras", type=int, default=8, help="cameras of the synthetic rig (the paper's: 16)")
+    p.add_argument("--cameras", type=int, default=4, help="cameras of the synthetic rig (the CI rig's: 4; the "
+                   "paper's: 16)")
     p.add_argument("--sentences", type=int, default=3, help="TIMIT sentences spoken (the paper's demo: 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the synthetic rig")
     p.add_argument("--faults", default="all", help="faults to inject ('all', 'none' or a list)")
