@@ -8,7 +8,7 @@ use), `torch` as one run. Where torch sees a GPU, also gsplat forward FPS for 32
 Prints {"cpu_ms": {...}, "torch_ms": {...}, "speedup": {...}} (keys "30k_320x220", ...); a per-stage
 breakdown of the cpu backend goes to stderr.
 
-Usage: python -m benchmarks.bench_splat [--repeats N] [--skip-torch]
+Usage: python -m benchmarks.bench_splat [--repeats N] [--skip-torch] [--only 30k_320x220 ...]
 """
 
 from __future__ import annotations
@@ -98,13 +98,21 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-torch", action="store_true", help="time only the cpu backend")
+    parser.add_argument("--only", action="append", default=[], metavar="KEY",
+                        help="time only these sizes (e.g. 30k_320x220; repeatable; default: all four)")
     args = parser.parse_args([] if argv is None else argv)
+    keys = [f"{label}_{w}x{h}" for label in COUNTS for w, h in SIZES]
+    unknown = sorted(set(args.only) - set(keys))
+    if unknown:
+        parser.error(f"--only {', '.join(unknown)}: known sizes are {', '.join(keys)}")
     vertices, faces = head_mesh()
     result: dict = {"cpu_ms": {}, "torch_ms": {}, "speedup": {}}
     for label, count in COUNTS.items():
         gaussians = gaussians_on_mesh(vertices, faces, count, seed=0)
         for width, height in SIZES:
             key = f"{label}_{width}x{height}"
+            if args.only and key not in args.only:
+                continue
             cam = camera(width, height)
             forward_backward_ms(gaussians, cam, "cpu")  # warm-up: numba compiles or loads its cache
             cpu_ms = statistics.median(forward_backward_ms(gaussians, cam, "cpu") for _ in range(args.repeats))
