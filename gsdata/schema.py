@@ -66,7 +66,7 @@ def current(kind: str) -> SchemaRef:
 
 
 @functools.cache
-def _validator(ref: SchemaRef) -> Any:
+def _schema(ref: SchemaRef) -> dict[str, Any]:
     from jsonschema import Draft202012Validator
 
     name = f"{ref.kind}.v{ref.version}.json"
@@ -76,7 +76,33 @@ def _validator(ref: SchemaRef) -> Any:
         raise SchemaError(name, [("", f"gsdata ships no schema {ref}")]) from exc
     schema = json.loads(text)
     Draft202012Validator.check_schema(schema)
-    return Draft202012Validator(schema)
+    return schema
+
+
+@functools.cache
+def _validator(ref: SchemaRef) -> Any:
+    """The reference validator (jsonschema): it words the violations of a document that fails."""
+    from jsonschema import Draft202012Validator
+
+    return Draft202012Validator(_schema(ref))
+
+
+@functools.cache
+def _fast(ref: SchemaRef) -> Any:
+    """The same schema compiled by jsonschema-rs, which only answers valid or not (hundreds of times faster on
+    a release manifest of thousands of members). Formats are annotations, as in the reference validator."""
+    import jsonschema_rs
+
+    return jsonschema_rs.Draft202012Validator(_schema(ref), validate_formats=False)
+
+
+def _fast_valid(ref: SchemaRef, doc: dict) -> bool:
+    """Whether the compiled validator accepts the document; False where it cannot take it (keys that are not
+    strings, sets, NaN): then the reference validator decides."""
+    try:
+        return bool(_fast(ref).is_valid(doc))
+    except (ValueError, TypeError, OverflowError):
+        return False
 
 
 def _field(error: Any) -> str:
@@ -101,7 +127,11 @@ def violations(doc: Any, path: str, expect: str | None = None) -> list[tuple[str
         return [("schema", f"expected a {expect} document, found {ref}")]
     if ref.version > CURRENT[ref.kind]:
         return [("schema", f"{ref} is newer than this gsdata understands (up to @{CURRENT[ref.kind]})")]
+    if _fast_valid(ref, doc):
+        return []
     errors = sorted(_validator(ref).iter_errors(doc), key=lambda e: list(map(str, e.absolute_path)))
+    if not errors:  # where the two disagree, the reference validator decides
+        return []
     return [(_field(e), e.message) for e in errors]
 
 

@@ -22,6 +22,47 @@ def test_every_kind_ships_a_valid_schema():
         Draft202012Validator.check_schema(json.loads(resources.files("schemas").joinpath(name).read_text()))
 
 
+def _mutations(doc: dict):
+    """The document, then copies with one thing broken: each top-level field dropped, retyped or nulled, and an
+    unknown field added."""
+    yield doc
+    for key, value in doc.items():
+        if key == "schema":
+            continue
+        yield {k: v for k, v in doc.items() if k != key}
+        yield {**doc, key: 5 if isinstance(value, str) else "five"}
+        yield {**doc, key: None}
+        if isinstance(value, list) and value and isinstance(value[0], dict):
+            first = dict(value[0])
+            first.pop(next(iter(first)))
+            yield {**doc, key: [first, *value[1:]]}
+    yield {**doc, "unexpected_field": 1}
+
+
+def check_validators_agree(root) -> set[str]:
+    """Both validators' verdicts on every document under `root` and on broken copies of each; the kinds seen."""
+    docs = [json.loads(p.read_text()) for p in sorted(root.rglob("*.json"))]
+    docs = [d for d in docs if isinstance(d, dict) and isinstance(d.get("schema"), str)]
+    kinds = {schema.SchemaRef.parse(d["schema"], "").kind for d in docs}
+    checked = refused = 0
+    for doc in docs:
+        ref = schema.SchemaRef.parse(doc["schema"], "")
+        for variant in _mutations(doc):
+            reference = schema._validator(ref).is_valid(variant)
+            assert schema._fast_valid(ref, variant) == reference, (ref, variant)
+            checked, refused = checked + 1, refused + (not reference)
+    assert refused > checked // 3  # the mutations do break documents
+    return kinds
+
+
+@pytest.mark.slow
+def test_the_compiled_validator_agrees_with_the_reference_on_every_document_of_the_demo(demo_run):
+    """schema.violations asks jsonschema-rs first and jsonschema only for a refused document's wording: on every
+    document of the demo's root (each kind but the release's) and on broken copies of them, the same verdict."""
+    kinds = check_validators_agree(demo_run / "data")
+    assert len(kinds) >= len(schema.KINDS) - 4, set(schema.KINDS) - kinds
+
+
 def test_write_refuses_an_invalid_document(tmp_path):
     with pytest.raises(SchemaError) as exc:
         schema.write(tmp_path / "splits.json", "splits", {"subject": "S1", "seed": "zero"})
