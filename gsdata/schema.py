@@ -67,16 +67,14 @@ def current(kind: str) -> SchemaRef:
 
 @functools.cache
 def _schema(ref: SchemaRef) -> dict[str, Any]:
-    from jsonschema import Draft202012Validator
-
+    """The schema file (checked against the metaschema by the tests, not at each start: importing jsonschema
+    costs a process a third of a second, so it is imported only to word a refusal)."""
     name = f"{ref.kind}.v{ref.version}.json"
     try:
         text = resources.files("schemas").joinpath(name).read_text()
     except FileNotFoundError as exc:
         raise SchemaError(name, [("", f"gsdata ships no schema {ref}")]) from exc
-    schema = json.loads(text)
-    Draft202012Validator.check_schema(schema)
-    return schema
+    return json.loads(text)
 
 
 @functools.cache
