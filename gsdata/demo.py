@@ -15,14 +15,18 @@ can still run; the report (OUT/report.md and OUT/report.json) says which command
 printed last, and the eval metrics; `gsdata report` then writes OUT/data/reports/index.html.
 
 OUT is reused: a recording made with the same rig settings is kept, and the DAG skips every step
-that is still fresh, so a second demo on an unchanged checkout takes seconds. --fresh starts over.
+that is still fresh; when no step ran and the code is the one the last demo ran (OUT/report.json keeps its
+fingerprint), the last eval and animation are kept too, so a second demo on an unchanged checkout takes
+seconds. --fresh starts over.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -115,6 +119,46 @@ def run_command(name: str, argv: list[str], log_dir: Path, echo: bool = True) ->
     return CommandResult(name, ["gsdata", *argv], status, round(seconds, 2), returncode, tail), "".join(out_lines)
 
 
+DAG_SUMMARY = re.compile(r"^gsdata run \S+: (\d+) ran, \d+ fresh, (\d+) failed")
+"""The summary line `gsdata run` and `gsdata ingest` end with."""
+CODE_PACKAGES = ("gsdata", "capture", "tracking", "training", "synth", "schemas")
+"""The packages whose sources the demo's fingerprint covers (what eval and animate run)."""
+
+
+def ran_nothing(result: CommandResult) -> bool:
+    """Whether a DAG command finished with every step fresh (its summary says 0 ran, 0 failed)."""
+    found = [m for m in map(DAG_SUMMARY.match, result.tail) if m]
+    return result.status == "ok" and bool(found) and found[-1].groups() == ("0", "0")
+
+
+def code_fingerprint() -> str:
+    """SHA-256 over the repository packages' Python and schema sources: another checkout, another fingerprint."""
+    top = Path(__file__).resolve().parent.parent
+    sha = hashlib.sha256()
+    for package in CODE_PACKAGES:
+        for path in sorted((top / package).rglob("*")):
+            if path.suffix in (".py", ".json") and "__pycache__" not in path.parts:
+                sha.update(str(path.relative_to(top)).encode() + b"\0" + path.read_bytes())
+    return sha.hexdigest()
+
+
+def previous_report(out: Path, fingerprint: str) -> dict | None:
+    """The last demo's report.json when it was made by the same code, else None."""
+    try:
+        report = json.loads((out / "report.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return report if isinstance(report, dict) and report.get("code") == fingerprint else None
+
+
+def kept_animation(out: Path, previous: dict | None) -> dict | None:
+    """The last demo's animation, when it made one and its files are still there."""
+    animation = (previous or {}).get("animation") or {}
+    if "video" in animation and all((out / animation[k]).is_file() for k in ("video", "strip")):
+        return animation
+    return None
+
+
 def recording_matches(out: Path, cameras: int, sentences: int, seed: int, faults: str,
                       subject: int = DEMO_SUBJECT) -> bool:
     """Whether OUT already holds a synthetic recording made with these settings (synth-rig.json)."""
@@ -194,10 +238,14 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
     logs.mkdir(parents=True, exist_ok=True)
     recording, data = out / "recording", out / "data"
     flow = flow_commands(out, cameras, sentences, seed, faults, subject, sets)
+    fingerprint = code_fingerprint()
+    previous = previous_report(out, fingerprint)
+    unchanged = previous is not None  # no step has run since the last demo of this code
     results: list[CommandResult] = []
     metrics: dict = {}
     for name, argv, needs in flow:
         if needs is not None and not needs.exists():
+            unchanged = False
             results.append(CommandResult(name, ["gsdata", *argv], "skipped",
                                          tail=[f"{needs} does not exist (an earlier command did not make it)"]))
             continue
@@ -206,20 +254,28 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
                                                                                "make demo FRESH=1 starts over)"]))
             print(f"gsdata demo: {results[-1].tail[0]}", file=sys.stderr, flush=True)
             continue
+        if name == "eval" and unchanged and previous.get("eval"):
+            metrics = previous["eval"]
+            results.append(CommandResult(name, ["gsdata", *argv], "ok", tail=[
+                f"kept the last eval ({out / 'report.json'}): no step ran since, and the code is the same"]))
+            print(f"gsdata demo: {results[-1].tail[0]}", file=sys.stderr, flush=True)
+            continue
         print(f"gsdata demo: {' '.join(['gsdata', *argv])}", file=sys.stderr, flush=True)
         result, stdout = run_command(name, argv, logs, echo=name != "eval")
         results.append(result)
+        if name == "synth-rig" or (name in ("ingest", "run") and not ran_nothing(result)):
+            unchanged = False
         if name == "eval" and result.status == "ok":
             metrics = json.loads(stdout or "{}")
     pictures = sorted(str(p.relative_to(out)) for p in out.glob("preview/*.png"))
     pictures += sorted(str(p.relative_to(out)) for p in data.glob("reports/*/*.png")) if data.exists() else []
-    animation = animate_held_out(out, data, f"S{subject}", logs) if data.exists() else {
-        "reason": f"{data} does not exist"}
+    animation = (kept_animation(out, previous) if unchanged else None) or (
+        animate_held_out(out, data, f"S{subject}", logs) if data.exists() else {"reason": f"{data} does not exist"})
     html = None
     if data.exists():
         result, stdout = run_command("report", ["report", str(data)], logs)
         html = stdout.strip() if result.status == "ok" else None
-    report = {"created": now_iso(), "out": str(out),
+    report = {"created": now_iso(), "out": str(out), "code": fingerprint,
               "commands": [asdict(r) for r in results], "eval": metrics, "pictures": pictures,
               "missing": [r.name for r in results if r.status == "skipped"], "html": html,
               "animation": animation}

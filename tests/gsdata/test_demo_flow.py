@@ -130,3 +130,43 @@ def test_the_demo_animates_the_held_out_sentence_and_links_its_video_and_strip(t
     assert animation["video"] == "animation/S4_SX3.mp4" and animation["strip"] == "animation/S4_SX3_strip.png"
     lines = "\n".join(demo._animation_lines(animation))
     assert "![S4 SX3 frame strip](animation/S4_SX3_strip.png)" in lines and "(animation/S4_SX3.mp4)" in lines
+
+
+def test_a_second_demo_with_no_step_run_keeps_the_last_eval_and_animation(tmp_path: Path, monkeypatch):
+    out = tmp_path / "demo"
+    (out / "recording").mkdir(parents=True)
+    (out / "data").mkdir()
+    (out / "ground_truth").mkdir()
+    (out / "synth-rig.json").write_text(json.dumps({"config": {
+        "cameras": 4, "sentences": 3, "seed": 0, "faults": "all", "first_subject": 4}}))
+    ran: list[str] = []
+    steps_run = {"n": 5}
+
+    def command(name, argv, logs, echo=True):
+        ran.append(name)
+        tail = [f"gsdata run {argv[1] if name == 'run' else 'ingest'}: {steps_run['n']} ran, 3 fresh, 0 failed in 1 s"]
+        stdout = json.dumps({"track": {"metrics": {"vertex_err_mm_mean": 0.7}}}) if name == "eval" else ""
+        return demo.CommandResult(name, ["gsdata", *argv], "ok", tail=tail if name in ("ingest", "run") else []), stdout
+
+    monkeypatch.setattr(demo, "run_command", command)
+    monkeypatch.setattr(demo, "animate_held_out", lambda *a: {"reason": "no speech model"})
+    first = demo.demo(out, 4, 3, 0, "all")
+    assert ran == ["ingest", "run", "eval", "report"] and first["eval"]["track"]["metrics"]["vertex_err_mm_mean"] == 0.7
+    ran.clear()
+    steps_run["n"] = 0
+    second = demo.demo(out, 4, 3, 0, "all")
+    assert ran == ["ingest", "run", "report"], ran  # eval kept: nothing ran and the code is the same
+    assert second["eval"] == first["eval"] and "kept the last eval" in second["commands"][3]["tail"][0]
+    ran.clear()
+    monkeypatch.setattr(demo, "code_fingerprint", lambda: "another checkout")
+    demo.demo(out, 4, 3, 0, "all")
+    assert ran == ["ingest", "run", "eval", "report"], ran
+    ran.clear()
+    steps_run["n"] = 1
+    demo.demo(out, 4, 3, 0, "all")
+    assert "eval" in ran  # a step ran: evaluated again
+
+
+def test_the_code_fingerprint_covers_the_evaluators():
+    names = set(demo.CODE_PACKAGES)
+    assert {"synth", "training", "gsdata"} <= names and len(demo.code_fingerprint()) == 64
