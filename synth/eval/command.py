@@ -7,7 +7,7 @@ from pathlib import Path
 
 from gsdata.cli import item_filter
 from gsdata.registry import Stage
-from gsdata.step import NoParams
+from synth.eval.config import EvalConfig
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,7 +22,7 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
                              "iterations instead of the avatar config's count")
 
 
-def _command(args: argparse.Namespace, config: NoParams) -> int:
+def _command(args: argparse.Namespace, config: EvalConfig) -> int:
     from gsdata.errors import ConfigError
     from synth.eval.ablation import AblateOptions
     from synth.eval.run import run_eval
@@ -30,9 +30,10 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
     if args.ablate_iterations is not None and (not args.ablate or args.ablate_iterations < 1):
         raise ConfigError(f"--ablate-iterations {args.ablate_iterations}: needs --ablate and N >= 1")
     ablate = AblateOptions(iterations=args.ablate_iterations) if args.ablate else None
-    return run_eval(args.root, args.gt, args.stage, item_filter(args), as_json=args.json, ablate=ablate)
+    return run_eval(args.root, args.gt, args.stage, item_filter(args), as_json=args.json, ablate=ablate,
+                    config=config)
 
 
 STAGE = Stage(description="Judge each stage's outputs against a synthetic rig's ground truth (the only "
               "reader of it); prints every metric, or JSON with --json.",
-              config=NoParams, add_arguments=_arguments, command=_command)
+              config=EvalConfig, add_arguments=_arguments, command=_command)

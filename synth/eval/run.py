@@ -19,12 +19,14 @@ from gsdata.errors import GsdataError
 from gsdata.step import ItemFilter
 from synth.eval import EVALUATORS
 from synth.eval.ablation import AblateOptions
+from synth.eval.config import EvalConfig
 from synth.eval.report import Table, as_evaluation, write_report
 
 
 def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: bool,
-             ablate: AblateOptions | None = None) -> int:
-    """Evaluate ``stage`` (or all); ``ablate``: also retrain and judge the ablations of stages that have them."""
+             ablate: AblateOptions | None = None, config: EvalConfig | None = None) -> int:
+    """Evaluate ``stage`` (or all); ``ablate``: also retrain and judge the ablations of stages that have them;
+    ``config``: passed to the evaluators that take one."""
     layout = open_root(root)
     gt = Path(gt)
     if not gt.is_dir():
@@ -37,7 +39,10 @@ def run_eval(root: Path | None, gt: Path, stage: str, flt: ItemFilter, as_json: 
     tables: list[Table] = []
     for name in wanted:
         evaluate = importlib.import_module(EVALUATORS[name]).evaluate
-        extra = {"ablate": ablate} if ablate is not None and "ablate" in inspect.signature(evaluate).parameters else {}
+        takes = inspect.signature(evaluate).parameters
+        extra = {"ablate": ablate} if ablate is not None and "ablate" in takes else {}
+        if "config" in takes:
+            extra["config"] = config or EvalConfig()
         try:
             evaluation = as_evaluation(evaluate(layout, gt, flt, **extra))
         except (OSError, ValueError, KeyError, GsdataError) as exc:

@@ -13,7 +13,11 @@ head model, as the model is trained. Metrics (mm unless named):
 - av_offset_frames: the lag (frames, prediction after truth positive) maximising the cross-correlation of
   predicted and true lip opening.
 - lve_ridge_mm, vertex_error_ridge_mm: the MFCC ridge baseline, trained on the train split in the same run.
-- lse_d / lse_c: null; SyncNet weights are not available here (no package ships them).
+- lse_d / lse_c / lse_offset_frames: SyncNet's LSE-D, LSE-C and audio-visual offset (25 fps frames) of the
+  predicted test animation, the mesh shaded from the frontal virtual view of `gsdata animate`, by
+  syncnet_python's protocol (training.speech.lipsync), mean over test sequences (offset: median); null with
+  lse_reason when no SyncNet weights are configured ([eval.speech] syncnet_weights, $GSDATA_SYNCNET_WEIGHTS),
+  the file is not syncnet_v2's, or no test clip is long enough.
 With ablate=True the model is retrained without the alignment mask, without audio fine-tuning and without
 wrinkle features (lve_no_alignment_mask_mm, ...), with the trained model's config otherwise.
 """
@@ -29,6 +33,7 @@ import numpy as np
 from gsdata.layout import Layout
 from gsdata.step import ItemFilter
 from synth.eval.ablation import AblateOptions, Ablation
+from synth.eval.config import EvalConfig
 from synth.eval.speech_ridge import RidgeBaseline, frame_windows
 from synth.truth import TruthLayout
 
@@ -141,8 +146,8 @@ def _scores(preds: list[np.ndarray], tests: list[TestSequence], subject, suffix:
             "test_sequences": len(tests), "test_frames": int(len(p))}
 
 
-def evaluate(layout: Layout, gt: Path, flt: ItemFilter,
-             ablate: AblateOptions | None = None) -> dict[str, float | bool | None]:
+def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: AblateOptions | None = None,
+             config: EvalConfig | None = None) -> dict[str, float | bool | str | None]:
     from gsdata.records.sequence import read_sequence_meta
     from training.speech.artifact import load_trained
     from training.speech.audio import load_waveform
@@ -182,11 +187,46 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter,
         metrics.update(_scores([trained.subject.template + ridge.predict(t.ridge_features) for t in tests], tests,
                                trained.subject, "_ridge"))
         metrics["lve_vs_ridge"] = metrics["lve_mm"] / metrics["lve_ridge_mm"]
-        metrics.update({"lse_d": None, "lse_c": None, "wav2vec2_pretrained": trained.model.audio.source.pretrained})
+        metrics.update(_lip_sync(trained, tests, poser.model.region("face"), config or EvalConfig()))
+        metrics["wav2vec2_pretrained"] = trained.model.audio.source.pretrained
         if ablate is not None:
             metrics.update(_ablations(train_seqs, tests, trained))
         break
     return metrics
+
+
+def _lip_sync(trained, tests: list[TestSequence], face_ids: np.ndarray,
+              config: EvalConfig) -> dict[str, float | int | str | None]:
+    """LSE-D / LSE-C / offset of the predicted test animations, or None for each and lse_reason."""
+    from gsdata import console
+    from training.speech.animate import shaded_frames, virtual_view
+    from training.speech.lipsync import project_boxes, score_clip
+    from training.speech.syncnet import ENV_WEIGHTS, SyncNetWeightsError, load_syncnet, syncnet_weights
+
+    empty = {"lse_d": None, "lse_c": None, "lse_offset_frames": None}
+    path = syncnet_weights(config.speech.syncnet_weights)
+    if path is None:
+        return {**empty, "lse_reason": f"no SyncNet weights configured ([eval.speech] syncnet_weights or "
+                                       f"${ENV_WEIGHTS}: syncnet_python's syncnet_v2.model)"}
+    try:
+        net = load_syncnet(path)
+    except (OSError, SyncNetWeightsError) as exc:
+        console.say(f"speech: LSE-D / LSE-C not measured: {exc}")
+        return {**empty, "lse_reason": str(exc)}
+    scores, short = [], []
+    for t in tests:
+        verts = trained.vertices(t.waveform, len(t.gt))
+        view = virtual_view(trained.subject.template.mean(0), len(verts), orbit=False)
+        frames = np.stack(shaded_frames(verts, trained.subject.faces, view))
+        try:
+            scores.append(score_clip(net, frames, project_boxes(verts, face_ids, view), trained.fps, t.waveform,
+                                     trained.config.audio.sample_rate))
+        except ValueError as exc:
+            short.append(f"{t.name}: {exc}")
+    if not scores:
+        return {**empty, "lse_reason": "no test clip could be scored: " + "; ".join(short)}
+    return {"lse_d": float(np.mean([s.lse_d for s in scores])), "lse_c": float(np.mean([s.lse_c for s in scores])),
+            "lse_offset_frames": int(np.median([s.offset_frames for s in scores])), "lse_sequences": len(scores)}
 
 
 def _ablations(train_seqs, tests, trained) -> dict[str, float]:

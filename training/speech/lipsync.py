@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from training.speech.animate import View
 from training.speech.syncnet import SyncNet
 
 FPS = 25.0
@@ -110,6 +111,15 @@ def resample_frames(n_frames: int, fps: float) -> np.ndarray:
 def face_boxes(points_2d: np.ndarray) -> np.ndarray:
     """(T, 4) x0, y0, x1, y1 pixel boxes of (T, P, 2) projected face-region points."""
     return np.concatenate([points_2d.min(1), points_2d.max(1)], axis=1)
+
+
+def project_boxes(vertices: np.ndarray, ids: np.ndarray, view: View) -> np.ndarray:
+    """(T, 4) face boxes: the face region `ids` of (T, V, 3) vertices projected through the view the clip was
+    rendered with (the detector's stand-in)."""
+    from gsdata.geometry.lens import project_camera_points
+
+    return face_boxes(np.stack([project_camera_points(v[ids] @ view.R[i].T + view.t[i], view.K, np.zeros(5))
+                                for i, v in enumerate(vertices)]))
 
 
 def face_crops(frames: np.ndarray, boxes: np.ndarray) -> np.ndarray:
