@@ -21,7 +21,8 @@ frame padded with grey 110 where the square leaves it. We render the animation o
 is known: the caller projects the mesh's face region with the camera it rendered with (`face_boxes`). Where
 we differ: no detector (the projected box is exact where a detector's is noisy), and the median filter
 replicates the edge frames instead of padding with zeros (scipy.signal.medfilt's zeros shrink the first and
-last six boxes, an artefact of theirs, not part of the measure).
+last six boxes, an artefact of theirs, not part of the measure); and the crops are taken from the rendered
+frames directly, without their JPEG and XVID re-encoding between detection, cropping and scoring.
 """
 
 from __future__ import annotations
