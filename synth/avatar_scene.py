@@ -22,6 +22,8 @@ ANGLES = (-50.0, -20.0, 5.0, 30.0)
 """Camera yaw angles, degrees (0 looks at the face); index 1 is the frontal camera by the mean-direction rule."""
 SIZE = (40, 48)
 """(width, height) of the images, pixels."""
+SEQUENCE = "take"
+"""The scene's one sequence: timestep t is its frame t (the transforms' timestep_id)."""
 
 
 def _ellipsoid(rings: int = 8, segments: int = 14) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +170,8 @@ def write_scene(root: Path, n_train: int = 4, n_test: int = 1, val_camera: int |
             split = "test" if t >= n_train else ("val" if c == val_camera else "train")
             splits[split].append({
                 "file_path": f"images/{t:05d}_{c:02d}.png", "fg_mask_path": f"fg_masks/{t:05d}_{c:02d}.png",
-                "flame_param_path": f"flame_param/{t:05d}.npz", "timestep_index": t, "camera_index": c,
+                "flame_param_path": f"flame_param/{t:05d}.npz", "timestep_index": t,
+                "timestep_id": f"{SEQUENCE}/{t:05d}", "camera_index": c,
                 "camera_id": f"cam{c}", "transform_matrix": gl_camera_to_world(w2c).tolist(),
                 "camera_angle_x": fovx, "w": w, "h": h})
     write_npz(out / "canonical_flame_param.npz", {**{k: np.zeros_like(v) for k, v in params[0].items()},

@@ -1,5 +1,6 @@
 """Inference: an audio file -> the subject's mesh sequence (npz, PLY on request) and a video with the
-audio muxed in. Without a trained avatar the video is the mesh, Lambert-shaded by the CPU renderer."""
+audio muxed in. With a trained avatar the video is the avatar on the predicted meshes (its colour MLP and latents
+refined by the speech model's step (b) when it ran), without one the mesh, Lambert-shaded by the CPU renderer."""
 
 from __future__ import annotations
 
@@ -98,6 +99,28 @@ def shaded_frames(vertices: np.ndarray, faces: np.ndarray, view: View) -> list[n
         rgba = render_rgba(cam, f, K, view.height, view.width, grey, ss=1, lighting=Lambert()).rgba
         rgb = rgba[..., :3] * rgba[..., 3:] + (1 - rgba[..., 3:])
         out.append((rgb.clamp(0, 1).numpy() * 255).astype(np.uint8))
+    return out
+
+
+def avatar_frames(rig, vertices: np.ndarray, expr: np.ndarray, view: View) -> list[np.ndarray]:
+    """(H, W, 3) uint8 renders of a photometric.AvatarRig on canonical ``vertices`` (T, V, 3) coloured by the
+    predicted expressions ``expr`` (T, E), seen from ``view`` (in the canonical head's frame: no head rotation)."""
+    import torch
+
+    from training.splat.camera import SplatCamera
+
+    K = torch.tensor(view.K, dtype=torch.float32)
+    out = []
+    for i, v in enumerate(vertices):
+        w2c = np.eye(4)
+        w2c[:3, :3], w2c[:3, 3] = view.R[i], view.t[i]
+        camera = SplatCamera(K=K, world_2_cam=torch.tensor(w2c, dtype=torch.float32), width=view.width,
+                             height=view.height)
+        centre = torch.tensor(-view.R[i].T @ view.t[i], dtype=torch.float32)
+        with torch.no_grad():
+            rgb = rig.draw(torch.from_numpy(np.asarray(v, np.float32)), torch.from_numpy(expr[i]), torch.zeros(3),
+                           camera, centre).rgb
+        out.append(np.round(rgb.clamp(0, 1).numpy() * 255).astype(np.uint8))
     return out
 
 

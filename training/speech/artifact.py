@@ -31,13 +31,26 @@ class TrainedSpeech:
     def vertices(self, waveform: np.ndarray, n_frames: int | None = None) -> np.ndarray:
         """(T, V, 3) float32 canonical vertices for a waveform at the config's rate, at the rig's fps
         (n_frames of them when given, else as many as the audio covers)."""
+        wave, n_frames = self._clip(waveform, n_frames)
+        return self.subject.template[None] + predict_offsets(self.model, wave, n_frames)
+
+    def motion(self, waveform: np.ndarray, n_frames: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The vertices of `vertices` and the (T, E) FLAME expressions predicted with them (what colours
+        the avatar, Eq. 18)."""
+        wave, n_frames = self._clip(waveform, n_frames)
+        self.model.eval()
+        with torch.no_grad():
+            out = self.model(torch.from_numpy(wave)[None], n_frames)
+        return self.subject.template[None] + out.offsets[0].numpy(), self.stats.expressions(out.expr[0]).numpy()
+
+    def _clip(self, waveform: np.ndarray, n_frames: int | None) -> tuple[np.ndarray, int]:
         rate = self.config.audio.sample_rate
         if n_frames is None:
             n_frames = max(1, int(np.floor(len(waveform) / rate * self.fps + 1e-6)))
         need = int(round(n_frames / self.fps * rate))
         wave = np.zeros(max(need, 400), np.float32)
         wave[:min(len(waveform), len(wave))] = waveform[:len(wave)]
-        return self.subject.template[None] + predict_offsets(self.model, wave, n_frames)
+        return wave, n_frames
 
 
 def save_trained(path: Path, model: SpeechModel, stats: Stats, subject: SubjectModel, fps: float,

@@ -41,19 +41,33 @@ def _command(args: argparse.Namespace, config: NoParams) -> int:
     trained = load_trained(trained_model_file(layout, s))
     rate = trained.config.audio.sample_rate
     wave = load_waveform(args.audio, rate)
-    verts = trained.vertices(wave)
+    verts, expr = trained.motion(wave)
     files = animate.write_meshes(args.output, verts, trained.subject.faces, trained.fps, args.ply)
     if flt.cameras:
         view = animate.rig_view(layout, s, next(iter(flt.cameras)), verts[0], len(verts))
     else:
         view = animate.virtual_view(trained.subject.template.mean(0), len(verts), args.orbit)
-    frames = animate.shaded_frames(verts, trained.subject.faces, view)
+    rig, look = _avatar(layout, s, len(verts[0]))
+    frames = animate.shaded_frames(verts, trained.subject.faces, view) if rig is None else \
+        animate.avatar_frames(rig, verts, expr, view)
     animate.write_video(args.output, frames, trained.fps, wave, rate)
     if args.strip is not None:
         write_png(args.strip, animate.frame_strip(frames))
     console.summary(f"gsdata animate: {len(verts)} frames at {trained.fps:g} fps -> {args.output} "
-                    f"(shaded mesh: no trained Gaussian avatar yet), meshes in {files[0]}")
+                    f"({look}), meshes in {files[0]}")
     return 0
+
+
+def _avatar(layout, subject: str, n_vertices: int):
+    """(the subject's photometric.AvatarRig or None, how the video looks)."""
+    from training.speech.photometric import AvatarRig, has_avatar
+
+    if not has_avatar(layout, subject):
+        return None, "shaded mesh: no trained Gaussian avatar"
+    rig = AvatarRig.of(layout, subject)
+    rig.check_mesh(n_vertices, str(layout.flame_model_dir))
+    return rig, "the Gaussian avatar, " + ("colour MLP and latents refined by the speech model" if rig.refined
+                                           else "its own colour MLP and latents")
 
 
 STAGE = Stage(description="Turn an audio file into the subject's mesh animation (npz, optional PLY) and a "

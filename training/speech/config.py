@@ -66,6 +66,13 @@ class SpeechScheduleConfig:
     """Adam learning rate (the paper: 1e-4)."""
     photo_weight: float = 1.0
     """Weight of L_photo in step (b) (Eq. 18-21)."""
+    photo_learning_rate: float = 1e-4
+    """Adam learning rate of step (b)'s colour MLP and latents (the paper: 1e-4, as the rest)."""
+    photo_frames: int = 4
+    """Frames of the iteration's sequence crop rendered per step (b) iteration, drawn at random (>= 1); the
+    paper renders every frame, a GPU budget."""
+    photo_views: int = 1
+    """Training-camera views rendered per chosen frame, drawn at random (>= 1)."""
     checkpoint_every: int = 500
     """Iterations between atomic checkpoints (>= 1)."""
     seed: int = 0

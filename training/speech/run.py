@@ -73,10 +73,19 @@ def fit_subject(layout: Layout, s: str, config: SpeechConfig, model_path: Path,
         warnings.append("no frames to take wrinkle features from: the Wrinkle Encoder trains without Eq. 10")
     ckpt = resume_checkpoint(layout, s, params_hash(config))
     ckpt.parent.mkdir(parents=True, exist_ok=True)
-    model, stats, result = train(train_seqs, subject, fps, config, ckpt, refiner=None, label=f"speech {s}")
+    refiner = _refiner(layout, s, config, subject, [q.name for q in train_seqs], warnings)
+    model, stats, result = train(train_seqs, subject, fps, config, ckpt, refiner=refiner, label=f"speech {s}")
     if not result.photo:
         warnings.append("no trained Gaussian avatar: step (b) (L_photo, colour MLP and latents) is off; "
                         "the alternating phase trains L_vertices only")
+    elif refiner.steps == 0:
+        warnings.append("step (b) ran no iteration (schedule.alternating_iterations < 2): the avatar's colour "
+                        "MLP and latents are not refined")
+    else:
+        from training.speech.paths import REFINED_COLOUR_FILE
+        from training.speech.photometric import save_colour
+
+        save_colour(refiner.rig, model_path.parent / REFINED_COLOUR_FILE)
     if not model.audio.source.pretrained:
         warnings.append(model.audio.detail)
     val_seqs = load_split(layout, s, poser, splits["val"], config, warnings)
@@ -85,9 +94,27 @@ def fit_subject(layout: Layout, s: str, config: SpeechConfig, model_path: Path,
     return ({"iterations": result.iterations, "seconds": result.seconds,
                         "seconds_per_iteration": result.seconds_per_iteration, "train_sequences": len(train_seqs),
                         "val_sequences": len(val_seqs), "val_vertex_error_mm": val,
+                        "photo_iterations": refiner.steps if refiner is not None else 0,
                         "wav2vec2_pretrained": model.audio.source.pretrained, "photo_step": result.photo,
                         "resumed_from": result.resumed_from,
                         **{f"loss_{k}": v for k, v in result.losses.items()}}, warnings)
+
+
+def _refiner(layout: Layout, s: str, config: SpeechConfig, subject, names: list[str], warnings: list[str]):
+    """Step (b)'s refiner on subject s's trained avatar, or None without one."""
+    from training.speech.photometric import AvatarRefiner, AvatarRig, has_avatar
+
+    if not has_avatar(layout, s):
+        return None
+    rig = AvatarRig.of(layout, s, refined=False)
+    rig.check_mesh(len(subject.template), str(layout.flame_model_dir))
+    sched = config.schedule
+    refiner = AvatarRefiner(rig, sched.photo_frames, sched.photo_views, sched.seed)
+    missing = [q for q in names if not refiner.covers(q)]
+    if missing:
+        warnings.append(f"train sequences {', '.join(missing)} have no frames in {rig.folder.root}: step (b) "
+                        "skips them (their alternating iterations train L_vertices)")
+    return refiner
 
 
 def _val_error_mm(model, seqs, subject) -> float | None:

@@ -7,22 +7,24 @@ from pathlib import Path
 from gsdata.layout import Layout
 from gsdata.step import Item, RunContext, Step
 from training.config import TrainConfig
-from training.speech.paths import MODEL_DIR
+from training.speech.paths import AVATAR_FILES, MODEL_DIR, avatar_dir, export_folder
 
 
 class Speech(Step):
     name = "speech"
     help = "the audio-driven speech model of a subject: wav2vec2 features -> lip / wrinkle / expression -> vertices"
-    version = "1"
+    version = "2"
     axes = ("subject",)
     config = TrainConfig
-    after = ("track", "track-supplied", "split", "flame-model")
+    after = ("track", "track-supplied", "split", "flame-model", "track-export", "avatar")
 
     reads = ("speech",)
 
     def inputs(self, layout: Layout, item: Item, params: TrainConfig) -> list[Path]:
         s = item.subject
-        paths = [layout.flame_model_dir, layout.splits_file(s)]
+        # step (b) renders through the trained avatar, on its export's frames: retraining it retrains this
+        paths = [layout.flame_model_dir, layout.splits_file(s), export_folder(layout, s),
+                 *(avatar_dir(layout, s) / name for name in AVATAR_FILES)]
         for q in layout.sequences(s):
             paths += [layout.sequence_meta(s, q), layout.tracking_npz(s, q), layout.audio_speech(s, q),
                       layout.images_root(s, q, params.speech.data.wrinkle_downscale)]

@@ -27,8 +27,16 @@ class PhotometricRefiner(Protocol):
 
     def parameters(self) -> list[torch.nn.Parameter]: ...
 
-    def loss(self, vertices: torch.Tensor, sequence: str, frames: np.ndarray) -> torch.Tensor:
-        """L_photo of the rendered frames (T, V, 3 canonical vertices) against the captured ones."""
+    def covers(self, sequence: str) -> bool:
+        """The avatar has captured frames of ``sequence`` to compare with."""
+
+    def loss(self, vertices: torch.Tensor, expr: torch.Tensor, sequence: str, frames: np.ndarray) -> torch.Tensor:
+        """L_photo of the rendered frames (T, V, 3 canonical vertices; (T, E) predicted FLAME expressions,
+        Eq. 18) against the captured ones."""
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,11 @@ class Stats:
 
     def to_state(self) -> dict[str, torch.Tensor]:
         return {k: torch.from_numpy(np.asarray(v, np.float32)) for k, v in asdict(self).items()}
+
+    def expressions(self, normalised: torch.Tensor) -> torch.Tensor:
+        """(T, E) FLAME expressions (the jaw pose dropped) from the model's normalised (T, E + 3) predictions."""
+        mean, std = (torch.from_numpy(np.asarray(x, np.float32)) for x in (self.expr_mean, self.expr_std))
+        return (normalised * std + mean)[:, :-3]
 
     @staticmethod
     def from_state(state: dict[str, torch.Tensor]) -> Stats:
@@ -163,7 +176,7 @@ def train(train_seqs: list[SpeechSequence], subject: SubjectModel, fps: float, c
         motion_params += enc_params
     opt_enc = torch.optim.Adam(enc_params, lr=sched.learning_rate)
     opt_motion = torch.optim.Adam(motion_params, lr=sched.learning_rate)
-    opt_photo = torch.optim.Adam(refiner.parameters(), lr=sched.learning_rate) if refiner is not None else None
+    opt_photo = torch.optim.Adam(refiner.parameters(), lr=sched.photo_learning_rate) if refiner is not None else None
     start, history = 0, {}
     if ckpt.is_file():
         state = checkpoint.load(ckpt)
@@ -172,6 +185,9 @@ def train(train_seqs: list[SpeechSequence], subject: SubjectModel, fps: float, c
         opt_motion.load_state_dict(state["opt_motion"])
         stats = Stats.from_state(state["stats"])
         start, history = int(state["iteration"]), {k: list(v) for k, v in state["history"].items()}
+        if refiner is not None and "refiner" in state:
+            refiner.load_state_dict(state["refiner"])
+            opt_photo.load_state_dict(state["opt_photo"])
     total = total_iterations(config)
     cache = frozen_features(model, train_seqs)
     chunk = max(1, total // 50)
@@ -185,9 +201,11 @@ def train(train_seqs: list[SpeechSequence], subject: SubjectModel, fps: float, c
             for k, v in loss_items.items():
                 history.setdefault(k, []).append(v)
             if (i + 1) % sched.checkpoint_every == 0 or i + 1 == total:
+                photo = {} if refiner is None else {"refiner": refiner.state_dict(),
+                                                    "opt_photo": opt_photo.state_dict()}
                 checkpoint.save(ckpt, {"iteration": i + 1, "model": model.state_dict(),
                                        "opt_enc": opt_enc.state_dict(), "opt_motion": opt_motion.state_dict(),
-                                       "stats": stats.to_state(), "history": history})
+                                       "stats": stats.to_state(), "history": history, **photo})
             if (i + 1 - start) % chunk == 0 or i + 1 == total:
                 progress.advance(f"{label}: iterations", (i + 1 - start) % chunk or chunk)
     seconds = time.perf_counter() - began
@@ -211,11 +229,13 @@ def _iteration(i: int, model: SpeechModel, seqs: list[SpeechSequence], subject: 
     if phase == "encoders":
         losses = encoder_loss(model, batch, subject.lips)
         _step(opt_enc, sum(losses.values()))
-    elif phase == "alternating" and refiner is not None and i % 2 == 1:
+    elif phase == "alternating" and refiner is not None and i % 2 == 1 and refiner.covers(seq.name):
+        # (b) renders the prediction; the speech model's weights are not updated by it (App. B)
         with torch.no_grad():
-            _, offsets = vertex_loss(model, batch)
-        verts = offsets[0] + torch.from_numpy(subject.template)
-        losses = {"photo": config.schedule.photo_weight * refiner.loss(verts, seq.name, batch.frames)}
+            out = run_model(model, batch)
+        verts = out.offsets[0] + torch.from_numpy(subject.template)
+        expr = stats.expressions(out.expr[0])
+        losses = {"photo": config.schedule.photo_weight * refiner.loss(verts, expr, seq.name, batch.frames)}
         _step(opt_photo, losses["photo"])
     else:
         losses, _ = vertex_loss(model, batch)
