@@ -13,6 +13,11 @@ head model, as the model is trained. Metrics (mm unless named):
 - av_offset_frames: the lag (frames, prediction after truth positive) maximising the cross-correlation of
   predicted and true lip opening.
 - lve_ridge_mm, vertex_error_ridge_mm: the MFCC ridge baseline, trained on the train split in the same run.
+- psnr, ssim, lpips (VGG16 LPIPS v0.1): the paper's Table 3 protocol, the predicted animation of each test
+  (else val) sequence rendered through the trained avatar (with step (b)'s colour MLP and latents when it ran)
+  on the avatar's held-out camera against the captured frames, the avatar evaluator's metric functions; over
+  photo_frames frames (LPIPS on lpips_frames of them, evenly spaced); null with photo_reason without a trained
+  avatar or without captured frames of those sequences on that camera.
 - lse_d / lse_c: null; SyncNet weights are not available here (no package ships them).
 With ablate=True the model is retrained without the alignment mask, without audio fine-tuning and without
 wrinkle features (lve_no_alignment_mask_mm, ...), with the trained model's config otherwise.
@@ -40,6 +45,8 @@ RIDGE_CONTEXT = 5
 """MFCC frames either side of a video frame in the baseline's window."""
 RIDGE_ALPHA = 10.0
 BILABIALS = ("P", "B", "M")
+LPIPS_FRAMES = 16
+"""Table 3's LPIPS is scored on at most this many frames, evenly spaced (VGG16 LPIPS is costly on CPU)."""
 ABLATIONS = (Ablation("no_alignment_mask", "w/o alignment mask", {"model.alignment_mask": False}),
              Ablation("no_audio_finetune", "w/o audio finetune", {"audio.train_encoder": False}),
              Ablation("no_wrinkle_features", "w/o wrinkle features", {"model.wrinkle_features": False}))
@@ -182,6 +189,7 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter,
         metrics.update(_scores([trained.subject.template + ridge.predict(t.ridge_features) for t in tests], tests,
                                trained.subject, "_ridge"))
         metrics["lve_vs_ridge"] = metrics["lve_mm"] / metrics["lve_ridge_mm"]
+        metrics.update(photometric(layout, s, trained, splits["test"] or splits["val"]))
         metrics.update({"lse_d": None, "lse_c": None, "wav2vec2_pretrained": trained.model.audio.source.pretrained})
         if ablate is not None:
             metrics.update(_ablations(train_seqs, tests, trained))
@@ -203,3 +211,54 @@ def _ablations(train_seqs, tests, trained) -> dict[str, float]:
         out.update(_scores([variant.vertices(t.waveform, len(t.gt)) for t in tests], tests, trained.subject,
                            f"_{ablation.name}"))
     return out
+
+
+PHOTO_NULL = {"psnr": None, "ssim": None, "lpips": None, "photo_frames": 0, "lpips_frames": 0}
+
+
+def photometric(layout: Layout, subject: str, trained, names: list[str]) -> dict[str, float | int | str | None]:
+    """Table 3: PSNR / SSIM / LPIPS of the predicted animation of sequences ``names`` rendered through the
+    subject's avatar on its held-out camera, against the captured frames (null with the reason otherwise)."""
+    import torch
+
+    from gsdata.records.sequence import read_sequence_meta
+    from training.avatar.evaluate import Scores, ViewScore, spread
+    from training.avatar.losses import psnr, ssim
+    from training.perceptual.lpips import LPIPS
+    from training.speech.audio import load_waveform
+    from training.speech.data import frame_clock_audio
+    from training.speech.paths import avatar_dir
+    from training.speech.photometric import AvatarRig, has_avatar
+
+    if not has_avatar(layout, subject):
+        return {**PHOTO_NULL, "photo_reason": f"{avatar_dir(layout, subject)}: no trained Gaussian avatar with a "
+                                              "colour MLP (and its GaussianAvatars export) to render"}
+    rig = AvatarRig.of(layout, subject)
+    rig.check_mesh(len(trained.subject.template), str(layout.flame_model_dir))
+    rate = trained.config.audio.sample_rate
+    shots = []  # (canonical vertices, expression, view) of each held-out frame
+    for q in names:
+        meta = read_sequence_meta(layout, subject, q)
+        views = {f: rig.views(q, f, held_out=True) for f in range(meta.n_frames)}
+        if not any(views.values()):
+            continue
+        sync = (meta.sync.offset_s, meta.sync.drift_ppm) if meta.sync else (0.0, 0.0)
+        wave = frame_clock_audio(load_waveform(layout.audio_speech(subject, q), rate), rate, *sync, 0,
+                                 meta.n_frames, trained.fps)
+        verts, expr = trained.motion(wave, meta.n_frames)
+        shots += [(verts[f], expr[f], v) for f, vs in views.items() for v in vs]
+    if not shots:
+        return {**PHOTO_NULL, "photo_reason": f"{rig.folder.root}: no captured frame of sequences "
+                                              f"{', '.join(names)} on the held-out camera {rig.held_out_camera}"}
+    net, with_lpips, scores = LPIPS("vgg"), spread(len(shots), LPIPS_FRAMES), []
+    for i, (v, e, view) in enumerate(shots):
+        with torch.no_grad():
+            rendered = rig.draw_view(torch.from_numpy(v), torch.from_numpy(e), view).clamp(0, 1)
+            target = rig.frames.image(view)[0]
+            pair = [x.permute(2, 0, 1)[None].contiguous() for x in (rendered, target)]
+            distance = {"vgg": float(net(*pair)[0])} if i in with_lpips else {}
+        scores.append(ViewScore(view, psnr(rendered, target), float(ssim(rendered, target)), distance))
+    result = Scores(tuple(scores))
+    return {"psnr": result.psnr, "ssim": result.ssim, "lpips": result.lpips("vgg"), "photo_frames": len(shots),
+            "lpips_frames": result.lpips_views, "photo_camera": rig.held_out_camera,
+            "photo_colour": "refined by step (b)" if rig.refined else "the avatar's own", "photo_reason": None}
