@@ -187,3 +187,21 @@ def test_the_speech_eval_scores_the_rendered_animation_on_the_held_out_camera(ro
     missing = photometric(bare, SUBJECT, trained, [q])
     assert missing["psnr"] is None and missing["photo_frames"] == 0
     assert "no trained Gaussian avatar" in missing["photo_reason"]
+
+
+
+def test_the_speech_step_builds_the_refiner_only_where_a_trained_avatar_is(root, tmp_path):
+    from gsdata.dataset import init_root
+    from training.speech.run import _refiner
+
+    rig = AvatarRig.of(root, SUBJECT)
+    _, subject = scene_speech(rig)
+    warnings: list[str] = []
+    refiner = _refiner(root, SUBJECT, speech_config(), subject, [SEQUENCE, "SX9"], warnings)
+    assert isinstance(refiner, AvatarRefiner) and refiner.rig.identity == rig.identity
+    assert refiner.covers(SEQUENCE) and not refiner.covers("SX9")
+    assert len(warnings) == 1 and "SX9" in warnings[0] and "step (b) skips" in warnings[0]
+    assert _refiner(init_root(tmp_path / "bare"), SUBJECT, speech_config(), subject, [SEQUENCE], []) is None
+    small = SubjectModel(subject.template[:10], subject.faces, subject.lips, subject.upper_face, True)
+    with pytest.raises(ValueError, match="the speech model's meshes have 10 vertices"):
+        _refiner(root, SUBJECT, speech_config(), small, [SEQUENCE], [])

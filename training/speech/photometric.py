@@ -14,6 +14,7 @@ own format), never over the avatar's files.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -40,10 +41,12 @@ class AvatarRigError(ValueError):
 
 def has_avatar(layout: Layout, subject: str) -> bool:
     """A trained avatar with a colour MLP (what step (b) refines) and its export are there."""
-    path = avatar_dir(layout, subject) / "avatar.pt"
-    if not path.is_file() or not (export_folder(layout, subject) / "transforms_train.json").is_file():
+    folder = avatar_dir(layout, subject)
+    if not all((folder / name).is_file() for name in ("avatar.pt", "config.json")):
         return False
-    return json.loads((avatar_dir(layout, subject) / "config.json").read_text())["colour"]["mode"] == "mlp"
+    if not (export_folder(layout, subject) / "transforms_train.json").is_file():
+        return False
+    return json.loads((folder / "config.json").read_text()).get("colour", {}).get("mode", "mlp") == "mlp"
 
 
 def _timestep_ids(export: Path) -> dict[tuple[str, int], int]:
@@ -82,6 +85,8 @@ class AvatarRig:
     frames: Frames
     timesteps: dict[tuple[str, int], int]
     held_out_camera: str
+    identity: str = ""
+    """SHA-256 of avatar.pt: which trained avatar this is (a retrained one refines afresh)."""
     refined: bool = False
     """The colour MLP and latents are the speech model's refined ones (colour_mlp.pt beside it)."""
     _placements: dict = field(default_factory=dict)
@@ -101,7 +106,9 @@ class AvatarRig:
         if held is None:
             views = held_out_split(folder, config.val_camera)[1]
             held = views[0].camera_id if views else ""
-        return cls(model, config, folder, head, Frames(folder, head, config.downscale), _timestep_ids(export), held)
+        identity = hashlib.sha256((avatar / "avatar.pt").read_bytes()).hexdigest()
+        return cls(model, config, folder, head, Frames(folder, head, config.downscale), _timestep_ids(export), held,
+                   identity)
 
     @classmethod
     def of(cls, layout: Layout, subject: str, refined: bool = True) -> AvatarRig:

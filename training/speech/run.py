@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -71,9 +72,13 @@ def fit_subject(layout: Layout, s: str, config: SpeechConfig, model_path: Path,
     fps = read_sequence_meta(layout, s, train_seqs[0].name).fps
     if all(q.wrinkle is None for q in train_seqs):
         warnings.append("no frames to take wrinkle features from: the Wrinkle Encoder trains without Eq. 10")
-    ckpt = resume_checkpoint(layout, s, params_hash(config))
-    ckpt.parent.mkdir(parents=True, exist_ok=True)
     refiner = _refiner(layout, s, config, subject, [q.name for q in train_seqs], warnings)
+    # a run with another avatar (or none) does not resume this one's checkpoint: step (b) refines that avatar
+    key = params_hash(config)
+    if refiner is not None:
+        key = hashlib.sha256((key + refiner.rig.identity).encode()).hexdigest()
+    ckpt = resume_checkpoint(layout, s, key)
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
     model, stats, result = train(train_seqs, subject, fps, config, ckpt, refiner=refiner, label=f"speech {s}")
     if not result.photo:
         warnings.append("no trained Gaussian avatar: step (b) (L_photo, colour MLP and latents) is off; "
