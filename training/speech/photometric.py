@@ -89,6 +89,8 @@ class AvatarRig:
     """SHA-256 of avatar.pt: which trained avatar this is (a retrained one refines afresh)."""
     refined: bool = False
     """The colour MLP and latents are the speech model's refined ones (colour_mlp.pt beside it)."""
+    _by_timestep: dict = field(default_factory=dict)
+    """timestep -> its views in every split, indexed once."""
     _placements: dict = field(default_factory=dict)
     """timestep -> (tracked mesh, tracked canonical mesh, head rotation), computed once."""
 
@@ -126,11 +128,11 @@ class AvatarRig:
 
     def views(self, sequence: str, frame: int, held_out: bool) -> list[AvatarView]:
         """The captured views of one frame: the held-out camera's (held_out) or the training cameras'."""
+        if not self._by_timestep:
+            for v in (v for split in SPLITS for v in self.folder.views(split)):
+                self._by_timestep.setdefault(v.timestep, []).append(v)
         t = self.timesteps.get((sequence, int(frame)))
-        if t is None:
-            return []
-        return [v for split in SPLITS for v in self.folder.views(split)
-                if v.timestep == t and (v.camera_id == self.held_out_camera) == held_out]
+        return [v for v in self._by_timestep.get(t, []) if (v.camera_id == self.held_out_camera) == held_out]
 
     def posed(self, canonical: torch.Tensor, timestep: int) -> torch.Tensor:
         """(V,3) world vertices of a canonical mesh placed where the frame's tracked head is."""
