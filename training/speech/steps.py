@@ -22,9 +22,10 @@ class Speech(Step):
 
     def inputs(self, layout: Layout, item: Item, params: TrainConfig) -> list[Path]:
         s = item.subject
-        # step (b) renders through the trained avatar, on its export's frames: retraining it retrains this
-        paths = [layout.flame_model_dir, layout.splits_file(s), export_folder(layout, s),
-                 *(avatar_dir(layout, s) / name for name in AVATAR_FILES)]
+        # step (b) renders through the trained avatar, on its export's frames, where there is one (this step is
+        # planned once the avatar has settled): retraining it retrains this
+        avatar = [export_folder(layout, s), *(avatar_dir(layout, s) / name for name in AVATAR_FILES)]
+        paths = [layout.flame_model_dir, layout.splits_file(s), *(p for p in avatar if p.exists())]
         for q in layout.sequences(s):
             paths += [layout.sequence_meta(s, q), layout.tracking_npz(s, q), layout.audio_speech(s, q),
                       layout.images_root(s, q, params.speech.data.wrinkle_downscale)]
