@@ -1,5 +1,9 @@
 """`gsdata eval --stage speech`: the speech model on the test split against the rig's true motion.
 
+eval_split says which split was scored: the test split, else the val split, else (a rig of a few sentences holds
+none out, as the CI rig's three with one flagged take) the train split, whose numbers are then fits to what the
+model trained on, not generalisation.
+
 Truth is the synthetic performance posed canonically (expression, jaw, eyes; no head pose) with the root's
 head model, as the model is trained. Metrics (mm unless named):
 - lve_mm: FaceFormer's lip vertex error, per frame the largest lip-vertex L2 error, mean over frames;
@@ -13,8 +17,8 @@ head model, as the model is trained. Metrics (mm unless named):
 - av_offset_frames: the lag (frames, prediction after truth positive) maximising the cross-correlation of
   predicted and true lip opening.
 - lve_ridge_mm, vertex_error_ridge_mm: the MFCC ridge baseline, trained on the train split in the same run.
-- psnr, ssim, lpips (VGG16 LPIPS v0.1): the paper's Table 3 protocol, the predicted animation of each test
-  (else val) sequence rendered through the trained avatar (with step (b)'s colour MLP and latents when it ran)
+- psnr, ssim, lpips (VGG16 LPIPS v0.1): the paper's Table 3 protocol, the predicted animation of each
+  eval_split sequence rendered through the trained avatar (with step (b)'s colour MLP and latents when it ran)
   on the avatar's held-out camera against the captured frames, the avatar evaluator's metric functions; over
   photo_frames frames (LPIPS on lpips_frames of them, evenly spaced); null with photo_reason without a trained
   avatar or without captured frames of those sequences on that camera.
@@ -172,8 +176,11 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: AblateOptions | 
         trained = load_trained(trained_model_file(layout, s))
         rate, fps = trained.config.audio.sample_rate, trained.fps
         splits = read_splits(layout, s)
+        # Held-out sentences when the splits have them; a rig of a few sentences (the CI rig's 3, one of them a
+        # flagged take) holds none out, and then the train split is scored, said so in eval_split.
+        split, names = next(((k, splits[k]) for k in ("test", "val", "train") if splits[k]), ("test", []))
         tests = []
-        for q in splits["test"]:
+        for q in names:
             meta = read_sequence_meta(layout, s, q)
             frames = np.arange(meta.n_frames)
             if not meta.take or not truth.flame(meta.take).is_file():
@@ -185,7 +192,8 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: AblateOptions | 
                                       bilabial_frames(layout, s, q, meta, frames),
                                       frame_windows(wave, rate, len(frames), fps, RIDGE_CONTEXT)))
         if not tests:
-            raise ValueError(f"{layout.splits_file(s)}: no test sequence with ground truth")
+            raise ValueError(f"{layout.splits_file(s)}: no {split} sequence with ground truth")
+        metrics["eval_split"] = split
         metrics.update(_scores([trained.vertices(t.waveform, len(t.gt)) for t in tests], tests, trained.subject))
         train_seqs = [load_sequence(layout, s, q, poser, trained.config) for q in splits["train"]]
         ridge = RidgeBaseline.fit([frame_windows(q.waveform, rate, q.n_frames, fps, RIDGE_CONTEXT) for q in train_seqs],
@@ -194,7 +202,7 @@ def evaluate(layout: Layout, gt: Path, flt: ItemFilter, ablate: AblateOptions | 
         metrics.update(_scores([trained.subject.template + ridge.predict(t.ridge_features) for t in tests], tests,
                                trained.subject, "_ridge"))
         metrics["lve_vs_ridge"] = metrics["lve_mm"] / metrics["lve_ridge_mm"]
-        metrics.update(photometric(layout, s, trained, splits["test"] or splits["val"]))
+        metrics.update(photometric(layout, s, trained, names))
         metrics.update(_lip_sync(trained, tests, poser.model.region("face"), config or EvalConfig()))
         metrics["wav2vec2_pretrained"] = trained.model.audio.source.pretrained
         if ablate is not None:

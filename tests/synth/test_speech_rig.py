@@ -115,6 +115,12 @@ def test_run_all_writes_the_performance_as_tracking_and_trains_the_speech_model(
     # the track evaluator refuses to score the supplied tracking against itself (the truth it was copied from)
     rc, out, err = run_cli("eval", "--root", str(root), "--gt", str(speech_rig / "ground_truth"), "--stage", "track")
     assert rc != 0 and "came with the recording" in err and "track.vertex_err_mm_mean" not in out, (out, err)
+    # one sentence holds none out: the speech eval scores the train split, and says so
+    rc, out, err = run_cli("eval", "--root", str(root), "--gt", str(speech_rig / "ground_truth"), "--stage", "speech",
+                           "--json")
+    assert rc == 0, err
+    speech = json.loads(out)["speech"]["metrics"]
+    assert speech["eval_split"] == "train" and speech["lve_mm"] > 0 and speech["psnr"] is None, speech
 
 
 def test_a_supplied_tracking_that_does_not_cover_the_sequence_is_named(speech_rig: Path, tmp_path: Path, flame_env):
