@@ -2,7 +2,7 @@
 
     gsdata synth-rig OUT --cameras 4 --sentences 3 --seed 0 --faults all --first-subject 4
     gsdata ingest OUT/recording --root OUT/data --keep-going
-    gsdata run all --root OUT/data --keep-going --set flame-model.model.flame_dir=OUT/flame
+    gsdata run all --root OUT/data --keep-going      (OUT/data/gsdata.toml: [track.model] flame_dir = "OUT/flame")
     gsdata eval --root OUT/data --gt OUT/ground_truth --stage all --json
     gsdata animate --root OUT/data --subject S4 --audio SPEECH.wav -o OUT/animation/S4_SEQ.mp4 --strip ...
 
@@ -178,11 +178,31 @@ def flow_commands(out: Path, cameras: int, sentences: int, seed: int, faults: st
         ("synth-rig", ["synth-rig", str(out), "--cameras", str(cameras), "--sentences", str(sentences),
                        "--seed", str(seed), "--faults", faults, "--first-subject", str(subject), "--force"], None),
         ("ingest", ["ingest", str(recording), "--root", str(data), "--keep-going"], recording),
-        ("run", ["run", "all", "--root", str(data), "--keep-going",
-                 "--set", f"flame-model.model.flame_dir={out / 'flame'}", *(a for s in sets for a in ("--set", s))],
+        ("run", ["run", "all", "--root", str(data), "--keep-going", *(a for s in sets for a in ("--set", s))],
          data),
         ("eval", ["eval", "--root", str(data), "--gt", str(gt), "--stage", "all", "--json"], gt),
     ]
+
+
+def pin_head_model(data: Path, flame_dir: Path) -> None:
+    """Name the synthetic rig's head model in the root's gsdata.toml ([track.model] flame_dir), as a user names
+    FLAME there: then every later command on the root (status, report, view, `make train`) reads the config the
+    demo ran with, where a --set on `run` alone left them seeing every tracking step as stale."""
+    import tomllib
+
+    import tomli_w
+
+    from gsdata import atomic
+
+    path = Layout(data).root_config
+    try:
+        config = tomllib.loads(path.read_text()) if path.is_file() else {}
+    except tomllib.TOMLDecodeError as exc:
+        raise SystemExit(f"gsdata demo: {path}: not valid TOML ({exc}); fix or remove it") from exc
+    model = config.setdefault("track", {}).setdefault("model", {})
+    if model.get("flame_dir") != str(flame_dir):
+        model["flame_dir"] = str(flame_dir)
+        atomic.write_text(path, tomli_w.dumps(config))
 
 
 def held_out_sentence(splits: dict) -> tuple[str, str] | None:
@@ -260,6 +280,8 @@ def demo(out: Path, cameras: int, sentences: int, seed: int, faults: str, fresh:
                 f"kept the last eval ({out / 'report.json'}): no step ran since, and the code is the same"]))
             print(f"gsdata demo: {results[-1].tail[0]}", file=sys.stderr, flush=True)
             continue
+        if name == "run":
+            pin_head_model(data, out / "flame")
         print(f"gsdata demo: {' '.join(['gsdata', *argv])}", file=sys.stderr, flush=True)
         result, stdout = run_command(name, argv, logs, echo=name != "eval")
         results.append(result)

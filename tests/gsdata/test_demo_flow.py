@@ -152,6 +152,9 @@ def test_a_second_demo_with_no_step_run_keeps_the_last_eval_and_animation(tmp_pa
     monkeypatch.setattr(demo, "animate_held_out", lambda *a: {"reason": "no speech model"})
     first = demo.demo(out, 4, 3, 0, "all")
     assert ran == ["ingest", "run", "eval", "report"] and first["eval"]["track"]["metrics"]["vertex_err_mm_mean"] == 0.7
+    # the head model is named in the root's config, so that status, report and make train see what run ran with
+    assert (out / "data" / "gsdata.toml").read_text() == f'[track.model]\nflame_dir = "{out / "flame"}"\n'
+    assert not any("flame_dir" in a for c in first["commands"] for a in c["argv"])
     ran.clear()
     steps_run["n"] = 0
     second = demo.demo(out, 4, 3, 0, "all")
