@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 Method = Literal["pocketsphinx", "dtw"]
@@ -45,6 +45,9 @@ class Alignment:
     cost: float | None = None
     """DTW only: mean frame distance on the path over the mean distance in the band
     (low for the right sentence, near 1 for an unrelated one)."""
+    deficit: float | None = None
+    """pocketsphinx only: the worst window's acoustic deficit of the prompt's path against a
+    free phone loop, over the take's median frame score (``capture.align.goodness``)."""
 
     @property
     def onset_s(self) -> float:
@@ -58,4 +61,4 @@ class Alignment:
         """The same alignment with every time moved by ``by_s`` seconds."""
         def move(items: tuple[Interval, ...]) -> tuple[Interval, ...]:
             return tuple(Interval(i.label, i.start_s + by_s, i.end_s + by_s, i.score) for i in items)
-        return Alignment(self.method, move(self.words), move(self.phones), move(self.pauses), self.cost)
+        return replace(self, words=move(self.words), phones=move(self.phones), pauses=move(self.pauses))

@@ -38,3 +38,7 @@ class AlignConfig:
     is not counted as unaligned, seconds."""
     max_warp_cost: float = 0.6
     """Mismatch (dtw): largest relative warp cost of a take that is its prompt."""
+    max_deficit: float = 1.0
+    """Mismatch (pocketsphinx): largest pronunciation deficit of a take that is its prompt:
+    the worst 0.3 s window's mean acoustic deficit of the prompt's path against a free phone
+    loop, over the take's median frame score (capture.align.goodness); 0 or more."""

@@ -11,18 +11,20 @@ loses its path (pocketsphinx's "Alignment failed in frame N"), is retried with w
 then with wide beams and shorter frames (fast speech). If a word pass succeeded but no phone
 pass did, the words of the word pass are returned without phones; if no word pass succeeded
 the prompt cannot be aligned (the caller may fall back to DTW). Every take gets a new
-decoder (see ``_decoder``).
+decoder (see ``_decoder``). The word pass's frame scores are compared with a free phone
+loop's (``capture.align.goodness``): the alignment's ``deficit``.
 """
 
 from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from capture.align.alignment import Alignment, AlignmentError, Interval
+from capture.align.goodness import WINDOW_S, frame_scores, phone_loop_scores, worst_deficit
 from capture.align.lexicon import model_dir, out_of_dictionary
 
 SAMPLE_RATE = 16000
@@ -57,13 +59,14 @@ TRIES = (DEFAULT_BEAMS, WIDE_BEAMS, FAST_BEAMS)
 def _decoder(beams: Beams):
     """A new decoder: pocketsphinx carries state (the cepstral mean, the search) from one
     utterance to the next, so a decoder is never reused and a take aligns the same way
-    whatever was aligned before it."""
+    whatever was aligned before it. Every senone is scored in every frame so the word
+    pass's scores compare with the phone loop's (capture.align.goodness)."""
     from pocketsphinx import Decoder
 
     model = model_dir()
     return Decoder(hmm=os.fspath(model / "en-us"), dict=os.fspath(model / "cmudict-en-us.dict"), lm=None,
                    samprate=SAMPLE_RATE, frate=beams.frame_rate, loglevel="FATAL", beam=beams.beam,
-                   pbeam=beams.beam, wbeam=beams.wbeam, silprob=SILENCE_PROB)
+                   pbeam=beams.beam, wbeam=beams.wbeam, silprob=SILENCE_PROB, compallsen=True)
 
 
 def to_pcm16(samples: np.ndarray) -> bytes:
@@ -135,6 +138,14 @@ def _intervals(decoder, words: tuple[str, ...], frame_s: float) -> Alignment:
     return Alignment("pocketsphinx", tuple(timed_words), tuple(phones), tuple(pauses))
 
 
+def _with_deficit(alignment: Alignment, pcm: bytes, forced: np.ndarray, beams: Beams) -> Alignment:
+    """``alignment`` with its pronunciation deficit over the words' frames."""
+    span = (int(round(alignment.onset_s * beams.frame_rate)), int(round(alignment.offset_s * beams.frame_rate)) - 1)
+    loop = phone_loop_scores(pcm, SAMPLE_RATE, beams.frame_rate)
+    window = int(round(WINDOW_S * beams.frame_rate))
+    return replace(alignment, deficit=worst_deficit(forced, loop, span, window))
+
+
 def align_pocketsphinx(samples: np.ndarray, sample_rate: int, words: tuple[str, ...]) -> Alignment:
     """Word and phone intervals of ``words`` (lowercase prompt tokens) in mono ``samples`` (N,)
     at 16 kHz, in seconds from the first sample. Raises AlignmentError when it cannot."""
@@ -145,18 +156,20 @@ def align_pocketsphinx(samples: np.ndarray, sample_rate: int, words: tuple[str, 
     extra = out_of_dictionary(words)
     pcm = to_pcm16(samples)
     text = " ".join(words)
-    word_level: Alignment | None = None
+    word_level: tuple[Alignment, np.ndarray, Beams] | None = None
     for beams in TRIES:
         decoder = _decoder(beams)
         for i, (word, phones) in enumerate(extra.items()):
             decoder.add_word(word, " ".join(phones), i == len(extra) - 1)
         if not _word_pass(decoder, pcm, text):
             continue
+        forced = frame_scores(decoder, decoder.n_frames())
         segments = _word_segments(decoder, words, beams.frame_s)
         if _phone_pass(decoder, pcm):
-            return _intervals(decoder, words, beams.frame_s)
-        word_level = word_level or segments
+            return _with_deficit(_intervals(decoder, words, beams.frame_s), pcm, forced, beams)
+        word_level = word_level or (segments, forced, beams)
     if word_level is not None:
-        return word_level
+        segments, forced, beams = word_level
+        return _with_deficit(segments, pcm, forced, beams)
     raise AlignmentError(f"pocketsphinx could not align the {len(words)}-word prompt {text[:60]!r} "
                          f"to {samples.shape[0] / sample_rate:.2f} s of audio (even with wide beams, short frames)")

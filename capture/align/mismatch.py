@@ -11,6 +11,10 @@ so a score of 1 or more flags it, and the reason names the test(s) that did:
 - stretched word: the longest word against its expected length at the take's own speaking
   rate (its phone count times the take's median phone duration over its words), so a long
   word said slowly is not stretched; a forced alignment of the wrong words stretches some.
+- pronunciation deficit (pocketsphinx only): the worst 0.3 s window's acoustic deficit of the
+  prompt's path against a free phone loop, relative to the take's median frame score
+  (``capture.align.goodness``): dropped words squeeze the prompt's phones, inserted ones
+  stretch them, and that window's frames fit the prompt far worse than any phones.
 - warp cost (DTW only): the path's mean frame distance against the band's; near 1 when the
   recording is not the prompt.
 - not aligned: pocketsphinx could not fit the prompt at all and no fallback was allowed.
@@ -46,6 +50,8 @@ class MismatchConfig:
     """Speech this close to an aligned word is not counted as unaligned, seconds."""
     max_warp_cost: float = 0.6
     """Largest DTW path cost (relative to the band) of a take that is its prompt."""
+    max_deficit: float = 1.0
+    """Largest pronunciation deficit (pocketsphinx) of a take that is its prompt."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,9 @@ def judge(alignment: Alignment | None, speech: tuple[Segment, ...], config: Mism
         "long pause": stats["longest_pause_s"] / config.max_pause_s,
         "stretched word": stats["word_stretch"] / config.max_word_stretch,
     }
+    if alignment.deficit is not None:
+        stats["deficit"] = alignment.deficit
+        ratios["pronunciation deficit"] = alignment.deficit / config.max_deficit
     if alignment.cost is not None:
         stats["warp_cost"] = alignment.cost
         ratios["warp cost"] = alignment.cost / config.max_warp_cost

@@ -24,7 +24,7 @@ speech with no silence in their first part keep the aligner's boundary.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -139,4 +139,4 @@ def _moved(alignment: Alignment, words: tuple[Interval, ...]) -> Alignment:
             phones[inside[0]] = Interval(first.label, new.start_s, end, first.score)
     pauses = tuple(Interval("", a.end_s, b.start_s) for a, b in zip(words, words[1:]) if b.start_s - a.end_s > 1e-9)
     lead = tuple(p for p in alignment.pauses if p.end_s <= words[0].start_s + 1e-9)
-    return Alignment(alignment.method, words, tuple(phones), lead + pauses, alignment.cost)
+    return replace(alignment, words=words, phones=tuple(phones), pauses=lead + pauses)

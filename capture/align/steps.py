@@ -67,7 +67,7 @@ def alignment_document(layout: Layout, item: Item, meta: SequenceMeta, result, c
 class Align(Step):
     name = "align"
     help = "voice activity, word and phone alignment of the prompt, mismatch verdict, trimmed frame range"
-    version = "1"
+    version = "2"
     """Bump when this step's outputs change for the same inputs and params."""
     axes = ("subject", "sequence")
     config = AlignConfig

@@ -48,7 +48,7 @@ class TakeAlignment:
 def mismatch_config(config: AlignConfig) -> MismatchConfig:
     return MismatchConfig(max_unaligned_speech_s=config.max_unaligned_speech_s, max_pause_s=config.max_pause_s,
                           max_word_stretch=config.max_word_stretch, edge_guard_s=config.edge_guard_s,
-                          max_warp_cost=config.max_warp_cost)
+                          max_warp_cost=config.max_warp_cost, max_deficit=config.max_deficit)
 
 
 def to_align_rate(samples: np.ndarray, sample_rate: int) -> np.ndarray:
