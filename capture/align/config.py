@@ -41,4 +41,5 @@ class AlignConfig:
     max_deficit: float = 1.0
     """Mismatch (pocketsphinx): largest pronunciation deficit of a take that is its prompt:
     the worst 0.3 s window's mean acoustic deficit of the prompt's path against a free phone
-    loop, over the take's median frame score (capture.align.goodness); 0 or more."""
+    loop, over the take's median frame score (capture.align.goodness); a ratio, below 0 where the
+    prompt fits better than the loop."""
