@@ -90,7 +90,6 @@ def test_step_b_lowers_l_photo_and_leaves_the_speech_model_unchanged(root):
     cache = frozen_features(model, [seq])
     losses = [_iteration(i, model, [seq], subject, stats, FPS, config, refiner, (None, None, opt), cache)["photo"]
               for i in range(1, 10, 2)]
-    print("L_photo per step (b) iteration:", losses)
     assert losses[-1] < 0.95 * losses[0], losses
     assert all(torch.equal(v, speech_before[k]) for k, v in model.state_dict().items())
     assert torch.equal(rig.model.means, means) and not torch.equal(rig.model.latents, latents)
