@@ -108,6 +108,8 @@ def main(argv: list[str] | None = None) -> dict:
     vertices, faces = head_mesh()
     result: dict = {"cpu_ms": {}, "torch_ms": {}, "speedup": {}}
     for label, count in COUNTS.items():
+        if args.only and not any(k.startswith(f"{label}_") for k in args.only):
+            continue
         gaussians = gaussians_on_mesh(vertices, faces, count, seed=0)
         for width, height in SIZES:
             key = f"{label}_{width}x{height}"

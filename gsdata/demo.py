@@ -131,9 +131,10 @@ def ran_nothing(result: CommandResult) -> bool:
     return result.status == "ok" and bool(found) and found[-1].groups() == ("0", "0")
 
 
-def code_fingerprint() -> str:
-    """SHA-256 over the repository packages' Python and schema sources: another checkout, another fingerprint."""
-    top = Path(__file__).resolve().parent.parent
+def code_fingerprint(top: Path | None = None) -> str:
+    """SHA-256 over the repository packages' Python and schema sources (under `top`, default this checkout):
+    another checkout, another fingerprint."""
+    top = Path(__file__).resolve().parent.parent if top is None else top
     sha = hashlib.sha256()
     for package in CODE_PACKAGES:
         for path in sorted((top / package).rglob("*")):

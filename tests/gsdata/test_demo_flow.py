@@ -170,6 +170,16 @@ def test_a_second_demo_with_no_step_run_keeps_the_last_eval_and_animation(tmp_pa
     assert "eval" in ran  # a step ran: evaluated again
 
 
-def test_the_code_fingerprint_covers_the_evaluators():
-    names = set(demo.CODE_PACKAGES)
-    assert {"synth", "training", "gsdata"} <= names and len(demo.code_fingerprint()) == 64
+def test_the_code_fingerprint_follows_the_sources_and_not_their_caches(tmp_path: Path):
+    for package in demo.CODE_PACKAGES:
+        (tmp_path / package).mkdir()
+    evaluator = tmp_path / "synth" / "eval.py"
+    evaluator.write_text("A = 1\n")
+    first = demo.code_fingerprint(tmp_path)
+    (tmp_path / "synth" / "__pycache__").mkdir()
+    (tmp_path / "synth" / "__pycache__" / "eval.cpython-311.pyc").write_bytes(b"cache")
+    (tmp_path / "training" / "notes.txt").write_text("not code")
+    assert demo.code_fingerprint(tmp_path) == first
+    evaluator.write_text("A = 2\n")
+    assert demo.code_fingerprint(tmp_path) != first
+    assert demo.code_fingerprint() != first  # this checkout's own sources
